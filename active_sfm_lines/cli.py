@@ -1,0 +1,135 @@
+"""Command-line entry point ``active-sfm-lines`` with subcommands.
+
+Every subcommand accepts ``--json PATH`` and writes a summary there.
+"""
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+from . import metrics
+from .simulation import paper_scenario, planar_scenario, SimConfig
+
+
+def _sim_args(p):
+    p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
+    p.add_argument('--duration', type=float, default=10.0, help='simulated time, s (10)')
+    p.add_argument('--dt', type=float, default=0.005, help='control/measurement period, s')
+    p.add_argument('--alpha', type=float, default=2000.0, help='observer gain alpha (2000)')
+    p.add_argument('--k1', type=float, default=1.0, help='eigenvalue regulation gain (1)')
+    p.add_argument('--k2', type=float, default=1.0, help='null-space gain (1)')
+    p.add_argument('--sigma-des', type=float, nargs=2, default=(0.1, 0.2),
+                   metavar=('S1', 'S2'), help='target eigenvalues sigma^2 (0.1 0.2)')
+    p.add_argument('--variant', choices=('bounded', 'paper'), default='bounded',
+                   help="control law: 'bounded' (default, damped null space, |nu| <= nu-max) "
+                        "or 'paper' (eq. control_law as printed: |nu| grows like exp(k2 t))")
+    p.add_argument('--nu-max', type=float, default=1.0, help='speed bound, bounded law (m/s)')
+    p.add_argument('--nu0', type=float, default=0.3, help='initial speed (m/s)')
+    p.add_argument('--lines', type=int, choices=(1, 3), default=1, help='number of lines')
+    p.add_argument('--base', choices=('6dof', 'planar'), default='6dof',
+                   help='6-dof camera (paper simulation) or omnidirectional base (3 dof)')
+    p.add_argument('--noise-h', type=float, default=0.0, help='angular noise on h (rad)')
+    p.add_argument('--noise-twist', type=float, default=0.0,
+                   help='relative noise on each measured twist component')
+    p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
+
+
+def _config(a):
+    for name in ('duration', 'dt', 'alpha', 'k1', 'k2', 'nu_max', 'nu0'):
+        if not getattr(a, name) > 0:
+            raise ValueError(f'--{name.replace("_", "-")} must be > 0')
+    return SimConfig(duration=a.duration, dt=a.dt, alpha=a.alpha, k1=a.k1, k2=a.k2,
+                     sigma_des=tuple(a.sigma_des), variant=a.variant, nu_max=a.nu_max,
+                     nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist)
+
+
+def _run(cfg, a, runs=1):
+    if a.base == 'planar':
+        return planar_scenario(cfg, n_lines=a.lines, seed=a.seed, runs=runs)
+    return paper_scenario(cfg, runs=runs, n_lines=a.lines, seed=a.seed)
+
+
+def _write_json(path, obj):
+    if path:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, 'w') as f:
+            json.dump(obj, f, indent=2)
+
+
+def cmd_simulate(a):
+    """Run one simulation and write the Fig. 3 panels."""
+    from . import figures
+    cfg = _config(a)
+    res = _run(cfg, a)
+    ct = res.convergence_time()[0]
+    err = res.error[-1, 0]
+    lines = metrics.lines_summary(range(len(err)), err, ct)
+    os.makedirs(a.output, exist_ok=True)
+    paths = [figures.fig3(res, os.path.join(a.output, 'fig3.png'),
+                          title=f'{a.base}, {a.lines} line(s), law {a.variant}, seed {a.seed}')]
+    if a.compare:
+        other = SimConfig(**{**cfg.__dict__,
+                             'variant': 'paper' if a.variant == 'bounded' else 'bounded'})
+        res2 = _run(other, a)
+        paths.append(figures.velocity_comparison(
+            {cfg.variant: res, other.variant: res2},
+            os.path.join(a.output, 'law_variants.png')))
+    for ln in lines:
+        c = ln['convergence_time']
+        print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
+              f"{'not converged' if c is None else f'{c:.3f} s'}")
+    print(f'final eigenvalues {np.round(res.sigma2[-1, 0], 4).tolist()}, '
+          f'|nu| {np.linalg.norm(res.nu[-1, 0]):.3f} m/s')
+    if res.stopped:
+        print(f'run stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
+    print('figures: ' + ', '.join(paths))
+    _write_json(a.json, {'lines': lines, 'seed': a.seed, 'variant': a.variant,
+                         'base': a.base, 'stopped': res.stopped,
+                         'sigma2_final': res.sigma2[-1, 0].tolist()})
+    return 0
+
+
+def cmd_montecarlo(a):
+    """Seeded random lines in one vectorised batch: summary table of convergence and error."""
+    cfg = _config(a)
+    if a.runs < 1:
+        raise ValueError('--runs must be >= 1')
+    res = _run(cfg, a, runs=a.runs)
+    ct = res.convergence_time()
+    s = metrics.montecarlo_summary(res.error[-1], ct)
+    print(metrics.format_table(s))
+    if res.stopped:
+        print(f'batch stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
+    s['lines'] = [{'id': i, 'error': float(e), 'convergence_time': metrics._none_if_nan(c)}
+                  for i, (e, c) in enumerate(zip(res.error[-1].ravel(), ct.ravel()))]
+    _write_json(a.json, s)
+    return 0
+
+
+def main(argv=None):
+    """Parse arguments and dispatch to a subcommand; exit status 2 on bad input."""
+    ap = argparse.ArgumentParser(prog='active-sfm-lines', description=__doc__)
+    sub = ap.add_subparsers(dest='cmd', required=True)
+    p = sub.add_parser('simulate', help="the paper's simulation (Sec. IV-A, Fig. 3)")
+    _sim_args(p)
+    p.add_argument('--output', default='out/simulate', help='figure directory')
+    p.add_argument('--compare', action='store_true',
+                   help='also run the other law variant and plot |nu| of both')
+    p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser('montecarlo', help='N seeded random lines, statistics table')
+    _sim_args(p)
+    p.add_argument('--runs', type=int, default=200, help='number of random lines (200)')
+    p.set_defaults(func=cmd_montecarlo)
+    a = ap.parse_args(argv)
+    try:
+        return a.func(a)
+    except ValueError as exc:
+        print(f'active-sfm-lines {a.cmd}: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""Line geometry: Plücker, Euclidean Plücker and binormalized Plücker coordinates.
+
+Notation follows Mateus, Tahri, Miraldo (IROS 2018), Sec. II-A:
+
+* Plücker coordinates (u, m): direction u and moment m, u^T m = 0, defined up to scale.
+* Euclidean Plücker (d, n): d = u / |u| (unit), n = m / |u| = p x d for any point p on the line
+  (eq. depth_moment).
+* binormalized Plücker (d, l, h): l = |n| is the distance of the line to the optical centre and
+  h = n / l is the unit normal of the interpretation plane, the image measurement (eq. biline).
+
+All functions accept arrays with arbitrary leading (batch) dimensions; the last axis holds the
+3-vector. Invalid input raises ``ValueError`` naming the problem; nothing returns NaN.
+"""
+
+import numpy as np
+
+#: Lines closer than this to the optical centre (metres) are rejected: h is undefined there.
+MIN_DEPTH = 1e-6
+#: Tolerance on unit norms and orthogonality checks of user input.
+UNIT_TOL = 1e-6
+
+
+def check_finite(name, x):
+    """Return ``x`` as a float array, raising ValueError if any entry is NaN or infinite."""
+    a = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f'{name} contains non-finite values (NaN or Inf)')
+    return a
+
+
+def check_vec3(name, x):
+    """Return ``x`` as a finite float array whose last axis has length 3."""
+    a = check_finite(name, x)
+    if a.ndim == 0 or a.shape[-1] != 3:
+        raise ValueError(f'{name} must have a last axis of length 3, got shape {a.shape}')
+    return a
+
+
+def check_unit(name, x, tol=UNIT_TOL):
+    """Return ``x`` if every 3-vector in it has unit norm within ``tol``; else ValueError."""
+    a = check_vec3(name, x)
+    nrm = np.linalg.norm(a, axis=-1)
+    if np.any(nrm < 1e-12):
+        raise ValueError(f'{name} has zero norm')
+    if np.any(np.abs(nrm - 1.0) > tol):
+        raise ValueError(f'{name} is not a unit vector (norm {np.max(np.abs(nrm - 1.0)):.3g} '
+                         f'away from 1, tolerance {tol:g})')
+    return a
+
+
+def normalize(x, name='vector'):
+    """Return ``x / |x|`` along the last axis; ValueError on zero norm or non-finite input."""
+    a = check_finite(name, x)
+    nrm = np.linalg.norm(a, axis=-1, keepdims=True)
+    if np.any(nrm < 1e-12):
+        raise ValueError(f'{name} has zero norm and cannot be normalized')
+    return a / nrm
+
+
+def skew(v):
+    """Skew-symmetric matrix [v]x with [v]x w = v x w, for (..., 3) input -> (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1),
+                     np.stack([w, z, -x], -1),
+                     np.stack([-y, x, z], -1)], -2)
+
+
+def plucker_from_points(p1, p2):
+    """Plücker (u, m) of the line through points p1 and p2: u = p2 - p1, m = p1 x u."""
+    p1 = check_vec3('p1', p1)
+    p2 = check_vec3('p2', p2)
+    u = p2 - p1
+    if np.any(np.linalg.norm(u, axis=-1) < 1e-12):
+        raise ValueError('the two points defining a line coincide')
+    return u, np.cross(p1, u)
+
+
+def euclidean_from_plucker(u, m):
+    """Euclidean Plücker (d, n) from Plücker (u, m): d = u/|u|, n = m/|u| (Sec. II-A)."""
+    u = check_vec3('u', u)
+    m = check_vec3('m', m)
+    nu = np.linalg.norm(u, axis=-1, keepdims=True)
+    if np.any(nu < 1e-12):
+        raise ValueError('Plücker direction u has zero norm')
+    d, n = u / nu, m / nu
+    if np.any(np.abs(np.sum(d * n, axis=-1)) > 1e-6 * np.maximum(1.0, np.linalg.norm(n, axis=-1))):
+        raise ValueError('Plücker constraint u^T m = 0 violated')
+    return d, n
+
+
+def binormalized_from_euclidean(d, n):
+    """Binormalized (d, l, h) from Euclidean (d, n): l = |n|, h = n / l (eq. biline).
+
+    Raises ValueError for a line through the optical centre (l < MIN_DEPTH), where the
+    interpretation plane, and so h, is undefined.
+    """
+    d = check_unit('d', d, tol=1e-6)
+    n = check_vec3('n', n)
+    l = np.linalg.norm(n, axis=-1)
+    if np.any(l < MIN_DEPTH):
+        raise ValueError(f'line passes through the optical centre (depth l = {np.min(l):.3g} m '
+                         f'< {MIN_DEPTH:g} m): h is undefined')
+    return d, l, n / l[..., None]
+
+
+def line_from_point_direction(p, direction):
+    """Binormalized (d, l, h) of the line through ``p`` with direction ``direction``."""
+    d = normalize(direction, 'line direction')
+    p = check_vec3('point', p)
+    return binormalized_from_euclidean(d, np.cross(p, d))  # eq. (depth_moment)
+
+
+def line_from_points(p1, p2):
+    """Binormalized (d, l, h) of the line through two points."""
+    return binormalized_from_euclidean(*euclidean_from_plucker(*plucker_from_points(p1, p2)))
+
+
+def check_line(d, l, h):
+    """Validate binormalized coordinates; return them as float arrays."""
+    d = check_unit('d', d, tol=1e-6)
+    h = check_unit('h', h, tol=1e-6)
+    l = check_finite('l', l)
+    if np.any(l < MIN_DEPTH):
+        raise ValueError(f'line depth l = {np.min(l):.3g} m is below {MIN_DEPTH:g} m '
+                         '(line through the optical centre)')
+    if np.any(np.abs(np.sum(d * h, axis=-1)) > 1e-6):
+        raise ValueError('d and h are not orthogonal')
+    return d, l, h
+
+
+def closest_point(d, l, h):
+    """Point of the line closest to the origin: p0 = d x n = l (d x h)."""
+    return np.asarray(l, float)[..., None] * np.cross(d, h)
+
+
+def stacked(d, l, h):
+    """Binormalized 6-vector L = [d; l h] of eq. (biline)."""
+    return np.concatenate([d, np.asarray(l, float)[..., None] * h], axis=-1)
+
+
+def line_error(d, l, h, d_est, l_est, h_est):
+    """Sign-invariant total error min(|L - L_est|, |L + L_est|), L = [d; l h] (Sec. IV-A).
+
+    (d, n) and (-d, -n) are the same line, so the sign of L carries no information.
+    """
+    a = stacked(d, l, h)
+    b = stacked(d_est, l_est, h_est)
+    return np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
+
+
+def transform_line(R, t, d, n):
+    """Express a line (d, n), given in frame A, in frame B where x_A = R x_B + t.
+
+    A point p_A maps to p_B = R^T (p_A - t), so d_B = R^T d_A and
+    n_B = p_B x d_B = R^T ((p_A - t) x d_A) = R^T (n_A - t x d_A).
+    """
+    R = np.asarray(R, float)
+    d = np.asarray(d, float)
+    n = np.asarray(n, float)
+    t = np.asarray(t, float)
+    RT = np.swapaxes(R, -1, -2)
+    return (np.einsum('...ij,...j->...i', RT, d),
+            np.einsum('...ij,...j->...i', RT, n - np.cross(t, d)))
+
+
+def so3_exp(w):
+    """Rotation matrix exp([w]x) by Rodrigues' formula, for (..., 3) -> (..., 3, 3)."""
+    w = np.asarray(w, float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = skew(w)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th ** 2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th ** 2 / 24.0, (1.0 - np.cos(ths)) / ths ** 2)
+    return np.eye(3) + a * W + b * (W @ W)
+
+
+def se3_exp(v, w):
+    """Pose increment exp(xi) for the body twist xi = (v, w): returns (R, t).
+
+    A frame moving with constant body-frame linear velocity v and angular velocity w for unit
+    time undergoes T <- T exp(xi); here R = exp([w]x), t = V v with the SE(3) left Jacobian V.
+    """
+    v = np.asarray(v, float)
+    w = np.asarray(w, float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    W = skew(w)
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    b = np.where(small, 0.5 - th ** 2 / 24.0, (1.0 - np.cos(ths)) / ths ** 2)
+    c = np.where(small, 1.0 / 6.0 - th ** 2 / 120.0, (ths - np.sin(ths)) / ths ** 3)
+    V = np.eye(3) + b * W + c * (W @ W)
+    return so3_exp(w), np.einsum('...ij,...j->...i', V, v)
+
+
+def quat_from_matrix(R):
+    """Unit quaternion (x, y, z, w) of a rotation matrix (single 3x3)."""
+    R = np.asarray(R, float)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0] * 4
+        q[i] = s / 4
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+        q[3] = (R[k, j] - R[j, k]) / s
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def matrix_from_quat(q):
+    """Rotation matrix of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = normalize(q, 'quaternion')
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def yaw_matrix(psi):
+    """Rotation about +z by ``psi`` (batch over psi)."""
+    c, s = np.cos(psi), np.sin(psi)
+    o, z = np.ones_like(c), np.zeros_like(c)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1),
+                     np.stack([z, z, o], -1)], -2)

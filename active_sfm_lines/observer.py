@@ -1,0 +1,188 @@
+"""Nonlinear observer for the structure of 3D lines, eq. (obs_z), with N lines at once.
+
+State per line: the estimate h_hat of the measured normal h and the two kept coordinates
+chi_hat_ab of chi = d / l (the coordinate at the largest |h_k| is eliminated, eq. chiz):
+
+    h_hat_dot  = omega x h + Omega^T chi_hat_ab + H (h - h_hat)
+    chi_hat_ab_dot = f_u(h, chi_hat_ab, nu, omega) + alpha Omega (h - h_hat)
+
+with Omega from eq. (omega) and H = V diag(2 sqrt(alpha) sigma_1, 2 sqrt(alpha) sigma_2, 1) V^T
+from the SVD Omega = U S V^T (Sec. II-B). Lines are independent given the twist, so the stacked
+system (m = 3N, p = 2N) is block diagonal and is integrated as a batch.
+
+Integration between two measurements (t0, h0, twist0) and (t1, h1, twist1): RK4 sub-steps no
+longer than ``max_substep``, with h interpolated on the sphere (normalised linear
+interpolation) and the twist interpolated linearly at each stage time, so that the
+continuous-time observer sees inputs that change inside the interval rather than being held.
+H is evaluated at the start of each sub-step (it is a gain, not part of the model).
+
+Switching: when another coordinate of h becomes larger than the eliminated one by a relative
+margin ``hysteresis``, the state is remapped (chi = E(h) chi_ab is kept) so that the estimate
+is continuous.
+"""
+
+import numpy as np
+
+from . import dynamics as dyn
+from .geometry import check_finite, check_unit
+
+#: Default floor for the gains c_i, so that H stays positive definite when Omega loses rank.
+H_MIN = 1.0
+
+
+def gain_matrix(Om, alpha, h_min=H_MIN):
+    """H = V diag(max(2 sqrt(alpha) sigma_i, h_min), 1) V^T from the SVD of Omega (..., 2, 3).
+
+    The paper's c_i = 2 sqrt(alpha) sigma_i gives critical damping (Sec. II-B); the floor keeps
+    H positive definite when nu^T h = 0 and Omega vanishes.
+    """
+    _, S, Vt = np.linalg.svd(Om, full_matrices=True)
+    c = np.concatenate([np.maximum(2.0 * np.sqrt(alpha) * S, h_min),
+                        np.ones(S.shape[:-1] + (1,))], axis=-1)
+    return np.einsum('...ki,...k,...kj->...ij', Vt, c, Vt)
+
+
+def _nlerp(a, b, s):
+    x = (1.0 - s) * a + s * b
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+class LineObserver:
+    """Observer bank for N lines; arrays are (N, ...)."""
+
+    def __init__(self, alpha=2000.0, max_substep=0.005, hysteresis=0.1, h_min=H_MIN):
+        """Create an empty bank; gains as in eq. (obs_z)."""
+        self.set_gains(alpha, max_substep, hysteresis, h_min)
+        self.h_hat = np.zeros((0, 3))
+        self.chi_ab = np.zeros((0, 2))
+        self.k = np.zeros(0, dtype=np.intp)
+
+    def set_gains(self, alpha, max_substep=None, hysteresis=None, h_min=None):
+        """Change the observer gains; ValueError if out of range."""
+        if not np.isfinite(alpha) or alpha <= 0:
+            raise ValueError(f'alpha must be finite and > 0, got {alpha}')
+        self.alpha = float(alpha)
+        if max_substep is not None:
+            if not np.isfinite(max_substep) or max_substep <= 0:
+                raise ValueError(f'max_substep must be > 0, got {max_substep}')
+            self.max_substep = float(max_substep)
+        if hysteresis is not None:
+            if not 0 <= hysteresis < 1:
+                raise ValueError(f'hysteresis must be in [0, 1), got {hysteresis}')
+            self.hysteresis = float(hysteresis)
+        if h_min is not None:
+            if not h_min > 0:
+                raise ValueError(f'h_min must be > 0, got {h_min}')
+            self.h_min = float(h_min)
+
+    @property
+    def n_lines(self):
+        """Number of lines in the bank."""
+        return len(self.k)
+
+    def reset(self, h, chi):
+        """Start the estimates from measured normals h (N, 3) and initial guesses chi (N, 3).
+
+        h_hat(0) = h (it is measured); chi is projected onto the plane chi^T h = 0 before the
+        coordinate at the largest |h_k| is dropped.
+        """
+        h = check_unit('h', h, tol=1e-6).reshape(-1, 3)
+        chi = check_finite('initial chi', chi).reshape(-1, 3)
+        if len(chi) != len(h):
+            raise ValueError('h and chi must have the same number of lines')
+        chi = chi - h * np.sum(chi * h, -1, keepdims=True)
+        self.h_hat = h.copy()
+        self.k = dyn.eliminated_index(h)
+        self.chi_ab = dyn.reduce_chi(chi, self.k)
+
+    def rhs(self, h, nu, omega):
+        """Return the observer vector field f(h_hat, chi_ab) for fixed inputs (eq. obs_z)."""
+        Om = dyn.omega_matrix(nu, h, self.k)
+        H = gain_matrix(Om, self.alpha, self.h_min)
+        alpha = self.alpha
+        k = self.k
+
+        def f(h_hat, chi_ab):
+            h_til = h - h_hat
+            dh = (dyn.f_m(omega, h) + np.einsum('nji,nj->ni', Om, chi_ab)
+                  + np.einsum('nij,nj->ni', H, h_til))
+            dchi = dyn.f_u(nu, omega, h, chi_ab, k) + alpha * np.einsum('nij,nj->ni', Om, h_til)
+            return dh, dchi
+        return f
+
+    def update(self, h0, h1, twist0, twist1, dt):
+        """Propagate the estimates over a measurement interval of length dt > 0.
+
+        h0, h1: measured normals (N, 3) at the interval's ends (the previous and the new
+        measurement); twist0, twist1: (nu, omega) pairs in the paper's convention (see
+        :func:`dynamics.paper_twist`) at the ends, each (3,) or (N, 3).
+        """
+        h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
+        h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
+        if len(h0) != self.n_lines or len(h1) != self.n_lines:
+            raise ValueError(f'expected {self.n_lines} normals, got {len(h0)} and {len(h1)}')
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f'time step must be finite and > 0, got {dt}')
+        nu0, om0 = (check_finite('twist0', x) for x in twist0)
+        nu1, om1 = (check_finite('twist1', x) for x in twist1)
+        # keep the sign of h continuous across the interval (h and -h are the same plane)
+        h1 = np.where(np.sum(h0 * h1, -1, keepdims=True) < 0, -h1, h1)
+        n_sub = max(1, int(np.ceil(dt / self.max_substep - 1e-9)))
+        tau = dt / n_sub
+
+        def inputs(s):
+            return _nlerp(h0, h1, s), (1 - s) * nu0 + s * nu1, (1 - s) * om0 + s * om1
+
+        hh, cc = self.h_hat, self.chi_ab
+        for i in range(n_sub):
+            s0, s1 = i / n_sub, (i + 1) / n_sub
+            sm = 0.5 * (s0 + s1)
+            f0 = self.rhs(*inputs(s0))
+            fm = self.rhs(*inputs(sm))
+            f1 = self.rhs(*inputs(s1))
+            k1h, k1c = f0(hh, cc)
+            k2h, k2c = fm(hh + 0.5 * tau * k1h, cc + 0.5 * tau * k1c)
+            k3h, k3c = fm(hh + 0.5 * tau * k2h, cc + 0.5 * tau * k2c)
+            k4h, k4c = f1(hh + tau * k3h, cc + tau * k3c)
+            hh = hh + tau / 6.0 * (k1h + 2 * k2h + 2 * k3h + k4h)
+            cc = cc + tau / 6.0 * (k1c + 2 * k2c + 2 * k3c + k4c)
+        if not (np.all(np.isfinite(hh)) and np.all(np.isfinite(cc))):
+            raise ValueError('observer diverged to non-finite values; state left unchanged '
+                             '(time step too large for the gains?)')
+        self.h_hat, self.chi_ab = hh, cc
+        self._switch(h1)
+
+    def _switch(self, h):
+        """Change the eliminated coordinate with hysteresis, keeping chi continuous."""
+        a = np.abs(h)
+        best = np.argmax(a, -1)
+        cur = np.take_along_axis(a, self.k[:, None], -1)[:, 0]
+        swap = (best != self.k) & (a[np.arange(len(best)), best] > (1 + self.hysteresis) * cur)
+        if np.any(swap):
+            chi = dyn.expand_chi(self.chi_ab[swap], h[swap], self.k[swap])
+            self.k[swap] = best[swap]
+            self.chi_ab[swap] = dyn.reduce_chi(chi, best[swap])
+
+    def chi(self):
+        """Full chi estimate (N, 3), expanded with the normalised h_hat."""
+        h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
+        return dyn.expand_chi(self.chi_ab, h, self.k)
+
+    def estimate(self):
+        """Binormalized estimate (d, l, h) per line: d = chi / |chi|, l = 1 / |chi|."""
+        h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
+        d, l = dyn.line_from_chi(dyn.expand_chi(self.chi_ab, h, self.k))
+        return d, l, h
+
+    def add(self, h, chi):
+        """Append lines (h (M, 3), initial chi (M, 3)) to the bank."""
+        other = LineObserver(self.alpha, self.max_substep, self.hysteresis, self.h_min)
+        other.reset(h, chi)
+        self.h_hat = np.concatenate([self.h_hat, other.h_hat])
+        self.chi_ab = np.concatenate([self.chi_ab, other.chi_ab])
+        self.k = np.concatenate([self.k, other.k])
+
+    def remove(self, keep):
+        """Keep only the lines where the boolean mask ``keep`` is true."""
+        keep = np.asarray(keep, bool)
+        self.h_hat, self.chi_ab, self.k = self.h_hat[keep], self.chi_ab[keep], self.k[keep]

@@ -1,0 +1,25 @@
+"""Pytest configuration shared by all tests.
+
+Runs before any test module is imported, hence before anything imports rclpy.
+"""
+
+import os
+import sys
+
+# Make the package importable from a source checkout (`pytest test/...` does not put the
+# repository root on sys.path; `python -m pytest` and colcon do).
+_REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if _REPO_ROOT not in sys.path:
+    sys.path.insert(0, _REPO_ROOT)
+
+# Keep DDS discovery on this machine: tests must never talk to other hosts' nodes.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+# Isolate concurrent test processes (e.g. two pytest runs, or pytest-xdist workers) from
+# each other with a per-process domain id in 1..100, unless the caller chose one.
+if not os.environ.get('ROS_DOMAIN_ID'):
+    os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+
+# Make generated message classes type-check field assignments (off by default in Jazzy),
+# so a wrongly typed field fails in the test instead of at publish time.
+os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
