@@ -43,7 +43,7 @@ class Extrinsic:
         return cls(R, np.asarray(xyz, float))
 
     def camera_twist(self, v_base, w_base):
-        """True camera twist in the camera frame from the base twist in base_link.
+        """Return the true camera twist in the camera frame for a base twist in base_link.
 
         omega_c = R^T omega_b,  v_c = R^T (v_b + omega_b x t): the velocity of the camera
         origin, a point rigidly attached at t, expressed in the camera axes.

@@ -162,8 +162,8 @@ class ActiveLaw:
 
     def set_gains(self, **kw):
         """Change gains at run time; ValueError (and no change) if any value is out of range."""
-        new = {k: getattr(self, k) for k in ('k1', 'k2', 'sigma_des', 'variant', 'nu_max',
-                                              'nu_dot_max', 'rcond') if hasattr(self, k)}
+        names = ('k1', 'k2', 'sigma_des', 'variant', 'nu_max', 'nu_dot_max', 'rcond')
+        new = {k: getattr(self, k) for k in names if hasattr(self, k)}
         new.update(kw)
         for g in ('k1', 'k2'):
             if not (np.isfinite(new[g]) and new[g] > 0):
@@ -236,7 +236,7 @@ class ActiveLaw:
                 'u_lin_dot': u_dot, 'sigma2': sigma2, 'J': J, 'h_dot': h_dot}
 
     def informative_direction(self, h):
-        """Unit u_lin that maximises the mean sigma_1^2 = mean (nu^T h_i)^2 per unit speed.
+        """Return the unit u_lin maximising the mean sigma_1^2 = mean (nu^T h_i)^2 per speed.
 
         The top eigenvector of mean_i A^T h_i h_i^T A (A = d nu / d u_lin, with wz held at 0);
         the law is singular at rest (J = 0 when nu = 0), so a start needs a direction.

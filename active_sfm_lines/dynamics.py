@@ -32,8 +32,9 @@ Then chi = E(h) [chi_a, chi_b] with E = [e_a - e_k h_a / h_k, e_b - e_k h_b / h_
     h_dot = omega x h + Omega^T [chi_a, chi_b],   Omega^T = (nu^T h) [h]x E        eq. (omega)
     [chi_a, chi_b]_dot = rows a, b of eq. (chidyn) evaluated at chi = E [chi_a, chi_b].
 
-The paper's expanded chi_x_dot / chi_y_dot contain typos (e.g. the nu_z terms); this module
-evaluates them from eq. (chidyn) instead, which is exact.
+The paper's expanded chi_y_dot has a wrong nu_z term (printed +nu_z (h_y chi_x^2 - h_y chi_y
+chi_x), exact -nu_z (h_y chi_x chi_y - h_x chi_y^2)); this module evaluates the reduced
+dynamics from eq. (chidyn) instead, which is exact for any eliminated coordinate.
 """
 
 import numpy as np
@@ -129,14 +130,14 @@ def omega_matrix(nu, h, k):
 
 
 def f_m(omega, h):
-    """Measured-state drift f_m(s, omega) = omega x h (eq. obs_z)."""
+    """Return the measured-state drift omega x h, f_m of eq. (obs_z)."""
     return np.cross(omega, h)
 
 
 def f_u(nu, omega, h, chi_ab, k):
     """Unknown-state dynamics [chi_a, chi_b]_dot = rows a, b of eq. (chidyn).
 
-    Replaces the paper's expanded f_ux, f_uy (which contain typos) by the exact expression.
+    Replaces the paper's expanded f_ux, f_uy (f_uy has a typo) by the exact expression.
     """
     chi = expand_chi(chi_ab, h, k)
     return reduce_chi(chi_dot(nu, omega, chi, h), k)

@@ -196,7 +196,7 @@ def se3_exp(v, w):
 
 
 def quat_from_matrix(R):
-    """Unit quaternion (x, y, z, w) of a rotation matrix (single 3x3)."""
+    """Return the unit quaternion (x, y, z, w) of a rotation matrix (single 3x3)."""
     R = np.asarray(R, float)
     tr = np.trace(R)
     if tr > 0:

@@ -29,7 +29,7 @@ def _none_if_nan(x):
 
 
 def lines_summary(ids, final_error, conv_time):
-    """The ``lines`` list of every subcommand's --json summary."""
+    """Return the ``lines`` list of every subcommand's --json summary."""
     return [{'id': int(i), 'error': float(e), 'convergence_time': _none_if_nan(c)}
             for i, e, c in zip(ids, final_error, conv_time)]
 

@@ -169,7 +169,7 @@ class LineObserver:
         return dyn.expand_chi(self.chi_ab, h, self.k)
 
     def estimate(self):
-        """Binormalized estimate (d, l, h) per line: d = chi / |chi|, l = 1 / |chi|."""
+        """Return the binormalized estimate per line: d = chi / |chi|, l = 1 / |chi|, h."""
         h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
         d, l = dyn.line_from_chi(dyn.expand_chi(self.chi_ab, h, self.k))
         return d, l, h

@@ -3,8 +3,8 @@
 Segments are given in the camera optical frame (REP-103: z forward, x right, y down) and
 projected through a pinhole camera K with OpenCV plumb_bob distortion D (k1 k2 p1 p2 k3).
 Each segment is sampled densely in 3D so that distorted lines curve as they should, drawn as an
-antialiased bar (analytic distance-based coverage) over a seeded low-contrast texture, optionally covered
-by an occluder, then blurred and corrupted with Gaussian noise.
+antialiased bar (analytic distance-based coverage) over a seeded low-contrast texture,
+optionally covered by an occluder, then blurred and corrupted with Gaussian noise.
 
 Only numpy and OpenCV are used (no rclpy).
 """
@@ -51,7 +51,9 @@ def _check_segments(segments_cam):
 
 
 def true_normals(segments_cam):
-    """Unit interpretation-plane normals h = normalize(P1 x P2) of (N, 2, 3) segments.
+    """Return the unit interpretation-plane normals h = normalize(P1 x P2), shape (N, 3).
+
+    ``segments_cam`` is (N, 2, 3) in the camera optical frame.
 
     Raises ValueError for a segment whose line passes through the optical centre (h undefined).
     """
@@ -112,7 +114,7 @@ def _polylines_px(segments_cam, K, D, size, near):
             t = np.array([[0.0], [1.0]])
         pts = a + t * (b - a)
         xn = pts[:, :2] / pts[:, 2:3]
-        good = np.linalg.norm(xn, axis=1) < r_lim
+        good = np.linalg.norm(xn, axis=1) < r_lim if distorted else np.ones(len(pts), bool)
         uv = project_points(pts, K, D)
         # split into runs of trusted samples
         idx = np.flatnonzero(good)
@@ -272,7 +274,7 @@ def render_lines(segments_cam, K, D=None, size=(640, 480), rng=None, noise_sigma
 
 
 def render_lines_bgr(*args, **kwargs):
-    """Same as :func:`render_lines` but returns a 3-channel BGR uint8 image."""
+    """Render like :func:`render_lines` but return a 3-channel BGR uint8 image."""
     return cv2.cvtColor(render_lines(*args, **kwargs), cv2.COLOR_GRAY2BGR)
 
 

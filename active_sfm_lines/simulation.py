@@ -94,8 +94,7 @@ def board_lines(distance=1.5, camera_height=0.3):
     pts = np.array([[distance, 0.35, camera_height],
                     [distance + 0.1, 0.0, camera_height + 0.45],
                     [distance - 0.1, -0.3, camera_height - 0.15]])
-    dirs = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.7071067811865476,
-                                                          0.7071067811865476]])
+    dirs = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, np.sqrt(0.5), np.sqrt(0.5)]])
     return dirs, np.cross(pts, dirs)
 
 

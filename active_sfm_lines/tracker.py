@@ -208,22 +208,20 @@ def _med(a):
 def _tls(X, w=None):
     """Weighted total-least-squares line through (N, 2) points: centroid, direction, normal."""
     if w is None:
-        m = X.mean(0)
-        Y = X - m
-        sxx, syy, sxy = (Y[:, 0] ** 2).sum(), (Y[:, 1] ** 2).sum(), (Y[:, 0] * Y[:, 1]).sum()
-    else:
-        m = (w @ X) / w.sum()
-        Y = X - m
-        wy0 = w * Y[:, 0]
-        sxx, syy, sxy = wy0 @ Y[:, 0], w @ (Y[:, 1] ** 2), wy0 @ Y[:, 1]
+        w = np.ones(len(X))
+    sw = w.sum()
+    m = (w @ X) / sw
+    Y = X - m
+    wy0 = w * Y[:, 0]
+    sxx, sxy, syy = wy0 @ Y[:, 0], wy0 @ Y[:, 1], (w * Y[:, 1]) @ Y[:, 1]
     # major axis of the 2x2 scatter matrix in closed form (cheaper than eigh)
     th = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    d = np.array([math.cos(th), math.sin(th)])
-    return m, d, np.array([-d[1], d[0]])
+    c, s = math.cos(th), math.sin(th)
+    return m, np.array([c, s]), np.array([-s, c])
 
 
 def _plane_normal(xn, w=None):
-    """Unit h of the line fitted (TLS) to normalized points, sign h.(x_first x x_last) > 0."""
+    """Return unit h of the TLS line through normalized points, h.(x_first x x_last) > 0."""
     m, d, n = _tls(xn, w)
     h = np.array([n[0], n[1], -(n @ m)])
     h /= math.sqrt(h @ h)
@@ -489,7 +487,7 @@ class MovingEdgeLine:
         den = rm - 2.0 * rc + rp
         # sub-pixel peak of the parabola through the three responses around the maximum
         delta = np.where(den < 0, 0.5 * (rm - rp) / np.where(den < 0, den, -1.0), 0.0)
-        off = (k - R) + np.clip(delta, -0.5, 0.5)
+        off = (k - R) + np.minimum(np.maximum(delta, -0.5), 0.5)
         if cam.distorted:
             found = qd[idx] + off[:, None] * nd[idx]
             X = cam.undistort(found)
@@ -539,7 +537,7 @@ class MovingEdgeLine:
         order = np.argsort(t)
         self._ref_t = (t - t0)[order]
         self._ref_c = rc[pick][order]
-        self.mean_contrast = float(self._ref_c.mean())
+        self.mean_contrast = float(self._ref_c.sum()) / n_pick
         self.sites_px = found[pick][order]
         self.n_sites = n_pick
         wp = w[pick][order]
@@ -566,7 +564,7 @@ class MovingEdgeLine:
         return ok
 
     def same_line(self, other):
-        """True if ``other`` (a MovingEdgeLine) lies on (nearly) the same overlapping line."""
+        """Tell whether ``other`` (a MovingEdgeLine) lies on nearly the same, overlapping line."""
         return _same_line(self.p0, self.p1, other.p0, other.p1, self.p.duplicate_angle,
                           self.p.duplicate_distance)
 

@@ -1,0 +1,47 @@
+"""The active-sfm-lines command line: simulate and montecarlo."""
+
+import json
+
+import numpy as np
+
+from active_sfm_lines.cli import main
+from active_sfm_lines.metrics import convergence_time
+
+
+def test_simulate_writes_figures_and_json(tmp_path, capsys):
+    out = tmp_path / 'sim'
+    js = tmp_path / 's.json'
+    assert main(['simulate', '--duration', '3', '--output', str(out), '--json', str(js),
+                 '--seed', '3']) == 0
+    assert (out / 'fig3.png').stat().st_size > 10000
+    s = json.loads(js.read_text())
+    assert len(s['lines']) == 1
+    line = s['lines'][0]
+    assert line['error'] < 1e-3 and 0 < line['convergence_time'] < 2.0
+    assert 'convergence time' in capsys.readouterr().out
+
+
+def test_montecarlo_json_schema(tmp_path):
+    js = tmp_path / 'mc.json'
+    assert main(['montecarlo', '--runs', '12', '--duration', '3', '--json', str(js)]) == 0
+    s = json.loads(js.read_text())
+    assert s['runs'] == 12 and s['failures'] == 0
+    assert 0 < s['convergence_time']['median'] <= 1.0
+    assert s['convergence_time']['p95'] >= s['convergence_time']['median']
+    assert s['error']['max'] >= s['error']['p95'] >= s['error']['median'] >= 0
+    assert s['error']['max'] < 1e-3
+
+
+def test_bad_arguments_exit_2(capsys):
+    assert main(['simulate', '--duration', '-1']) == 2
+    assert 'duration' in capsys.readouterr().err
+    assert main(['montecarlo', '--runs', '0']) == 2
+
+
+def test_convergence_time_definition():
+    t = np.arange(6) * 0.5
+    err = np.array([[1.0, 1.0], [0.005, 1.0], [0.02, 1.0], [0.005, 1.0], [0.001, 1.0],
+                    [0.001, 0.02]])
+    ct = convergence_time(t, err)
+    assert ct[0] == 1.5                        # first time after which it stays below 0.01
+    assert np.isnan(ct[1])                     # never below: not converged

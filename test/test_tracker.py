@@ -1,0 +1,253 @@
+"""Tests of the moving-edges line tracker on deterministic rendered sequences."""
+
+import cv2
+import numpy as np
+import pytest
+
+from active_sfm_lines.render import (demo_sequence, project_points, render_lines,
+                                     true_normals)
+from active_sfm_lines.tracker import (Camera, LineTracker, MovingEdgeLine, normal_from_points,
+                                      TrackerParams)
+
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+D_BARREL = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
+N_FRAMES = 60
+HIDDEN = range(20, 35)          # 15 frames = 0.5 s at 30 Hz
+HIDDEN_LINE = 1
+
+
+def angles(h_est, h_true):
+    """Sign-free angles (rad) between rows of h_est and rows of h_true, shape (M, N)."""
+    return np.arccos(np.clip(np.abs(np.asarray(h_est) @ np.asarray(h_true).T), 0.0, 1.0))
+
+
+def render_sequence(seq, D=None, occluder_for=None, seed=7):
+    rng = np.random.default_rng(seed)
+    return [render_lines(s, K, D, rng=rng, noise_sigma=5.0, blur_px=1.0,
+                         occluder=None if occluder_for is None else occluder_for(f))
+            for f, s in enumerate(seq)]
+
+
+def run_tracker(frames, seq, D=None, tracker=None):
+    """Track a sequence; return per-frame outputs and a list of (frame, id, line, angle)."""
+    tr = tracker or LineTracker(K, D)
+    if not tr.lines:
+        tr.initialize(frames[0], n_lines=3)
+    outs, rows = [], []
+    for f, (img, s) in enumerate(zip(frames, seq)):
+        out = tr.update(img)
+        outs.append(out)
+        if len(out.ids):
+            a = angles(out.normals, true_normals(s))
+            for i, ai in zip(out.ids, a):
+                rows.append((f, int(i), int(ai.argmin()), float(ai.min())))
+    return tr, outs, rows
+
+
+@pytest.fixture(scope='module')
+def seq():
+    return demo_sequence(N_FRAMES, shift=0.2, yaw_deg=-4.0)
+
+
+@pytest.fixture(scope='module')
+def clean_run(seq):
+    frames = render_sequence(seq)
+    return frames, run_tracker(frames, seq)
+
+
+# ----------------------------------------------------------------------------- renderer
+
+def test_render_is_deterministic_and_bar_centred():
+    z = 1.0
+    y_px = 241.3
+    seg = np.array([[[-0.3, (y_px - 240) / 600 * z, z], [0.3, (y_px - 240) / 600 * z, z]]])
+    a = render_lines(seg, K, rng=3)
+    b = render_lines(seg, K, rng=3)
+    assert a.dtype == np.uint8 and a.shape == (480, 640)
+    assert np.array_equal(a, b)
+    flat = render_lines(seg, K, noise_sigma=0, blur_px=0, background='flat').astype(float)
+    dark = 150.0 - flat[:, 320]
+    centre = (dark * np.arange(480)).sum() / dark.sum()
+    assert abs(centre - y_px) < 0.02
+    assert abs(dark.sum() / 80.0 - 3.0) < 0.05      # bar width in pixels
+
+
+def test_render_clips_near_plane_and_draws_occluder():
+    seg = np.array([[[0.0, 0.0, -1.0], [0.0, 0.2, 2.0]]])   # crosses the camera plane
+    img = render_lines(seg, K, noise_sigma=0, background='flat', occluder=(0, 0, 100, 100))
+    assert img[50, 50] == 205
+    assert img[300:480, 318:323].min() < 100             # the visible part is drawn
+    with pytest.raises(ValueError, match='shape'):
+        render_lines(np.zeros((2, 3)), K)
+
+
+# ----------------------------------------------------------------------------- normals
+
+@pytest.mark.parametrize('D', [None, D_BARREL, [0.1, -0.05, 0.002, 0.001, 0.01]])
+def test_normal_from_points_exact(D):
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        P1 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
+        P2 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
+        pts3 = P1 + np.linspace(0, 1, 15)[:, None] * (P2 - P1)
+        px = project_points(pts3, K, D)
+        h = normal_from_points(px, K, D)
+        h_true = true_normals([[P1, P2]])[0]
+        assert abs(np.linalg.norm(h) - 1.0) < 1e-12
+        assert h @ h_true > 0                          # documented sign convention
+        # |h x h_true| = sin(angle): arccos near 1 cannot resolve below ~2e-8 rad
+        assert np.linalg.norm(np.cross(h, h_true)) < 1e-10
+
+
+def test_normal_from_points_matches_kt_l():
+    a, b = np.array([100.0, 50.0]), np.array([500.0, 400.0])
+    px = a + np.linspace(0, 1, 9)[:, None] * (b - a)
+    l_px = np.cross([*a, 1.0], [*b, 1.0])
+    h = K.T @ l_px
+    h /= np.linalg.norm(h)
+    assert abs(abs(normal_from_points(px, K) @ h) - 1.0) < 1e-12
+
+
+def test_normal_from_points_rejects_bad_input():
+    with pytest.raises(ValueError, match='N >= 2'):
+        normal_from_points(np.zeros((1, 2)), K)
+    with pytest.raises(ValueError, match='all equal'):
+        normal_from_points(np.ones((5, 2)), K)
+    with pytest.raises(ValueError, match='3x3'):
+        normal_from_points(np.random.rand(5, 2), np.eye(2))
+    with pytest.raises(ValueError, match='plumb_bob'):
+        normal_from_points(np.random.rand(5, 2), K, [0.1, 0.2])
+
+
+# ----------------------------------------------------------------------------- tracking
+
+def test_tracking_accuracy_and_no_id_swaps(clean_run, seq):
+    frames, (tr, outs, rows) = clean_run
+    assert all(len(o.ids) == 3 for o in outs), 'a line was lost in the clean sequence'
+    err = np.array([r[3] for r in rows])
+    assert np.median(err) <= 1e-3, f'median angle {np.median(err):.2e} rad'
+    assert np.percentile(err, 95) <= 3e-3
+    # each id stays on the true line it started on, and is well separated from the others
+    first = {i: line for f, i, line, _ in rows if f == 0}
+    assert sorted(first.values()) == [0, 1, 2]
+    assert all(first[i] == line for _, i, line, _ in rows)
+
+
+def test_normal_sign_is_continuous(clean_run):
+    _, (tr, outs, _) = clean_run
+    prev = {}
+    for out in outs:
+        for i, h in zip(out.ids, out.normals):
+            if i in prev:
+                assert h @ prev[i] > 0.99
+            prev[i] = h
+
+
+def test_tracking_with_distortion(seq):
+    sub = seq[::2]        # 30 frames: twice the inter-frame motion, half the runtime
+    frames = render_sequence(sub, D_BARREL)
+    _, outs, rows = run_tracker(frames, sub, D_BARREL)
+    assert all(len(o.ids) == 3 for o in outs)
+    err = np.array([r[3] for r in rows])
+    assert np.median(err) <= 1e-3, f'median angle {np.median(err):.2e} rad'
+    first = {i: line for f, i, line, _ in rows if f == 0}
+    assert all(first[i] == line for _, i, line, _ in rows)
+
+
+def test_wrong_intrinsics_are_detected(clean_run, seq):
+    """The accuracy check is not vacuous: a 5 % focal error must fail it."""
+    frames, _ = clean_run
+    K_bad = K.copy()
+    K_bad[0, 0] = K_bad[1, 1] = 630.0
+    _, _, rows = run_tracker(frames[:20], seq[:20], tracker=LineTracker(K_bad))
+    assert np.median([r[3] for r in rows]) > 1e-3
+
+
+def test_occluded_line_is_reacquired_with_its_id(seq):
+    pts = project_points(seq[HIDDEN.start:HIDDEN.stop, HIDDEN_LINE], K).reshape(-1, 2)
+    box = (*(pts.min(0) - 25.0), *(pts.max(0) + 25.0))
+    frames = render_sequence(seq, occluder_for=lambda f: box if f in HIDDEN else None)
+    tr = LineTracker(K)
+    ids = tr.initialize(frames[0], n_lines=3)
+    h0 = np.stack([tr.lines[i].h for i in ids])
+    line_of = dict(zip(ids, angles(h0, true_normals(seq[0])).argmin(1)))
+    hidden_id = [i for i, line in line_of.items() if line == HIDDEN_LINE][0]
+    _, outs, rows = run_tracker(frames, seq, tracker=tr)
+    for f in HIDDEN:
+        assert hidden_id not in outs[f].ids, f'hidden line reported in frame {f}'
+        assert len(outs[f].ids) == 2
+    back = [f for f in range(HIDDEN.stop, N_FRAMES) if hidden_id in outs[f].ids]
+    assert back and back[0] <= HIDDEN.stop + 3, 'not re-acquired within 3 frames'
+    assert all(hidden_id in outs[f].ids for f in range(back[0], N_FRAMES))
+    assert all(line_of[i] == line for _, i, line, _ in rows), 'id swap'
+    after = [r[3] for r in rows if r[1] == hidden_id and r[0] >= back[0]]
+    assert np.median(after) <= 1e-3
+    assert sorted(set(r[1] for r in rows)) == sorted(ids)    # no new ids were created
+
+
+def test_initialize_from_endpoints_keeps_requested_order(seq):
+    img = render_lines(seq[0], K, rng=11)
+    ends = project_points(seq[0], K)[::-1] + np.array([2.0, -3.0])   # reversed, offset
+    tr = LineTracker(K)
+    ids = tr.initialize(img, endpoints=ends)
+    h = np.stack([tr.lines[i].h for i in ids])
+    a = angles(h, true_normals(seq[0])[::-1])
+    assert np.all(a.argmin(1) == np.arange(3))
+    assert np.all(np.diag(a) < 1e-3)
+
+
+def test_two_tracks_on_one_line_do_not_coexist(seq):
+    img = render_lines(seq[0], K, rng=5)
+    ends = project_points(seq[0, :1], K)
+    tr = LineTracker(K)
+    a, b = tr.initialize(img, endpoints=np.concatenate([ends, ends + 2.0]))
+    for f in range(1, 6):
+        out = tr.update(render_lines(seq[f], K, rng=5 + f))
+        assert (a in out.ids) != (b in out.ids), f'frame {f}: {out.ids}'
+
+
+def test_edge_profile_tracks_a_step_edge():
+    yy, xx = np.mgrid[0:480, 0:640].astype(float)
+    img_f = np.where(0.3 * (xx - 320) - (yy - 240) > 5.0, 60.0, 170.0)
+    img = cv2.GaussianBlur(img_f.astype(np.float32), (0, 0), 1.0)
+    img = np.clip(img + np.random.default_rng(2).normal(0, 5, img.shape), 0, 255)
+    img = img.astype(np.uint8)
+    params = TrackerParams(profile='edge')
+    line = MovingEdgeLine((150, 187), (500, 292), Camera(K), params)   # 3 px off
+    assert line.refine(img)
+    # true boundary: 0.3 (x - 320) - (y - 240) = 5 -> l = (0.3, -1, -96 + 240 - 5)
+    l_px = np.array([0.3, -1.0, -0.3 * 320 + 240 - 5.0])
+    h_true = K.T @ l_px
+    h_true /= np.linalg.norm(h_true)
+    assert angles([line.h], [h_true])[0, 0] < 1e-3
+
+
+# ----------------------------------------------------------------------------- bad input
+
+def test_bad_input_raises_value_error():
+    tr = LineTracker(K)
+    with pytest.raises(ValueError, match='empty'):
+        tr.update(np.zeros((0, 0), np.uint8))
+    with pytest.raises(ValueError, match='uint8'):
+        tr.update(np.zeros((480, 640), np.float64))
+    with pytest.raises(ValueError, match='single-channel'):
+        tr.update(np.zeros((480, 640, 3), np.uint8))
+    with pytest.raises(ValueError, match='numpy array'):
+        tr.update([[0, 1], [2, 3]])
+    with pytest.raises(ValueError, match='K must be a 3x3'):
+        LineTracker(np.eye(4))
+    with pytest.raises(ValueError, match='fx, fy > 0'):
+        LineTracker(np.diag([600.0, -600.0, 1.0]))
+    with pytest.raises(ValueError, match='plumb_bob'):
+        LineTracker(K, D=[0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match='does not match the image'):
+        LineTracker(K).update(np.zeros((200, 200), np.uint8))   # cx = 320 outside a 200 px
+    with pytest.raises(ValueError, match='does not match the image'):
+        LineTracker(K, image_size=(300, 200))
+    tr.update(np.zeros((480, 640), np.uint8))
+    with pytest.raises(ValueError, match='differs from the tracker image shape'):
+        tr.update(np.zeros((240, 320), np.uint8))
+    with pytest.raises(ValueError, match=r'shape \(M, 2, 2\)'):
+        tr.initialize(np.zeros((480, 640), np.uint8), endpoints=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="profile must be 'bar' or 'edge'"):
+        TrackerParams(profile='ridge')
