@@ -85,6 +85,9 @@ def cmd_simulate(a):
           f'|nu| {np.linalg.norm(res.nu[-1, 0]):.3f} m/s')
     if res.stopped:
         print(f'run stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
+    if np.isfinite(res.diverged_at[0]):
+        print(f'velocity diverged (|nu| > {cfg.nu_abort} m/s) at t = {res.diverged_at[0]:.2f} s;'
+              ' the robot was halted there')
     print('figures: ' + ', '.join(paths))
     _write_json(a.json, {'lines': lines, 'seed': a.seed, 'variant': a.variant,
                          'base': a.base, 'stopped': res.stopped,
@@ -100,7 +103,10 @@ def cmd_montecarlo(a):
     res = _run(cfg, a, runs=a.runs)
     ct = res.convergence_time()
     s = metrics.montecarlo_summary(res.error[-1], ct)
+    s['diverged'] = int(np.isfinite(res.diverged_at).sum())
     print(metrics.format_table(s))
+    if s['diverged']:
+        print(f"{s['diverged']} run(s) diverged (|nu| > {cfg.nu_abort} m/s) and were halted")
     if res.stopped:
         print(f'batch stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
     s['lines'] = [{'id': i, 'error': float(e), 'convergence_time': metrics._none_if_nan(c)}

@@ -43,6 +43,8 @@ from .geometry import skew
 
 #: OTHERS[k] are the two kept coordinates when coordinate k of chi is eliminated.
 OTHERS = np.array([[1, 2], [0, 2], [0, 1]])
+#: _EYE32[k] = [e_a, e_b] (3x2), the kept-coordinate selection for eliminated index k.
+_EYE32 = np.stack([np.eye(3)[:, o] for o in OTHERS])
 
 
 def paper_twist(v_cam, w_cam):
@@ -101,10 +103,10 @@ def elimination_matrix(h, k):
     """E(h) (..., 3, 2) with chi = E [chi_a, chi_b] on the plane chi^T h = 0 (eq. chiz)."""
     h = np.asarray(h, float)
     k, sel, h_k, h_ab = _kept(h, k)
-    eye = np.eye(3)
     # column j: e_{sel_j} - e_k h_{sel_j} / h_k
-    return (np.swapaxes(eye[sel], -1, -2)
-            - eye[k][..., :, None] * (h_ab / h_k[..., None])[..., None, :])
+    E = _EYE32[k].copy()
+    np.put_along_axis(E, k[..., None, None], -(h_ab / h_k[..., None])[..., None, :], -2)
+    return E
 
 
 def expand_chi(chi_ab, h, k):

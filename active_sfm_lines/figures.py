@@ -72,9 +72,9 @@ def velocity_comparison(results, path):
         for c in range(2):
             ax[1].plot(r.t, r.sigma2[:, 0, c], f'C{i}', ls='-' if c == 0 else '--',
                        label=f'{lab} sigma_{c + 1}^2')
-        if r.stopped:
-            ax[0].axvline(r.stopped[0], color=f'C{i}', ls=':', lw=1)
-    ax[0].set_title('|nu| (log scale); dotted: run stopped (velocity diverged)')
+        if np.isfinite(r.diverged_at[0]):
+            ax[0].axvline(r.diverged_at[0], color=f'C{i}', ls=':', lw=1)
+    ax[0].set_title('|nu| (log scale); dotted: |nu| passed nu_abort, run halted')
     ax[0].set_xlabel('t (s)')
     ax[0].legend(fontsize=8)
     ax[1].set_title('eigenvalues of Omega Omega^T')

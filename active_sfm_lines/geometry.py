@@ -60,11 +60,11 @@ def normalize(x, name='vector'):
 def skew(v):
     """Skew-symmetric matrix [v]x with [v]x w = v x w, for (..., 3) input -> (..., 3, 3)."""
     v = np.asarray(v, dtype=float)
-    z = np.zeros(v.shape[:-1])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([np.stack([z, -w, y], -1),
-                     np.stack([w, z, -x], -1),
-                     np.stack([-y, x, z], -1)], -2)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    S[..., 2, 1], S[..., 0, 2], S[..., 1, 0] = x, y, z
+    S[..., 1, 2], S[..., 2, 0], S[..., 0, 1] = -x, -y, -z
+    return S
 
 
 def plucker_from_points(p1, p2):

@@ -24,10 +24,15 @@ is continuous.
 import numpy as np
 
 from . import dynamics as dyn
-from .geometry import check_finite, check_unit
+from .geometry import check_finite, check_unit, skew
 
 #: Default floor for the gains c_i, so that H stays positive definite when Omega loses rank.
 H_MIN = 1.0
+#: Default bound on |chi| = 1 / l (1/m): estimates of lines nearer than 5 cm are clamped, which
+#: keeps the quadratic term of eq. (chidyn) from blowing up on inconsistent data.
+CHI_MAX = 20.0
+#: Lower bound on |chi| (1/m): depth estimates beyond 1 km are clamped, keeping d defined.
+CHI_MIN = 1e-3
 
 
 def gain_matrix(Om, alpha, h_min=H_MIN):
@@ -50,12 +55,18 @@ def _nlerp(a, b, s):
 class LineObserver:
     """Observer bank for N lines; arrays are (N, ...)."""
 
-    def __init__(self, alpha=2000.0, max_substep=0.005, hysteresis=0.1, h_min=H_MIN):
+    def __init__(self, alpha=2000.0, max_substep=0.005, hysteresis=0.1, h_min=H_MIN,
+                 chi_max=CHI_MAX):
         """Create an empty bank; gains as in eq. (obs_z)."""
         self.set_gains(alpha, max_substep, hysteresis, h_min)
+        if not chi_max > 0:
+            raise ValueError(f'chi_max must be > 0, got {chi_max}')
+        self.chi_max = float(chi_max)
         self.h_hat = np.zeros((0, 3))
         self.chi_ab = np.zeros((0, 2))
         self.k = np.zeros(0, dtype=np.intp)
+        #: lines whose last update went non-finite and kept their previous state
+        self.failed = np.zeros(0, dtype=bool)
 
     def set_gains(self, alpha, max_substep=None, hysteresis=None, h_min=None):
         """Change the observer gains; ValueError if out of range."""
@@ -92,21 +103,34 @@ class LineObserver:
             raise ValueError('h and chi must have the same number of lines')
         chi = chi - h * np.sum(chi * h, -1, keepdims=True)
         self.h_hat = h.copy()
+        self.failed = np.zeros(len(h), dtype=bool)
         self.k = dyn.eliminated_index(h)
-        self.chi_ab = dyn.reduce_chi(chi, self.k)
+        self.chi_ab = self._clamp(dyn.reduce_chi(chi, self.k), h)
 
     def rhs(self, h, nu, omega):
-        """Return the observer vector field f(h_hat, chi_ab) for fixed inputs (eq. obs_z)."""
-        Om = dyn.omega_matrix(nu, h, self.k)
-        H = gain_matrix(Om, self.alpha, self.h_min)
-        alpha = self.alpha
+        """Return the observer vector field f(h_hat, chi_ab) for fixed inputs (eq. obs_z).
+
+        Everything that depends only on the inputs is computed once: with chi = E chi_ab,
+        eq. (chidyn) restricted to the kept rows is f_u = A chi_ab - chi_ab (b^T chi_ab) with
+        A = S [omega]x E and b = E^T (h x nu) (S selects the kept rows), since
+        nu^T (chi x h) = chi^T (h x nu). This is the same function as :func:`dynamics.f_u`.
+        """
         k = self.k
+        E = dyn.elimination_matrix(h, k)                         # (N, 3, 2)
+        OmT = np.sum(nu * h, -1)[:, None, None] * (skew(h) @ E)   # (N, 3, 2)
+        Om = np.swapaxes(OmT, -1, -2)
+        H = gain_matrix(Om, self.alpha, self.h_min)
+        A = (skew(omega) @ E)[np.arange(len(k))[:, None], dyn.OTHERS[k]]   # (N, 2, 2)
+        b = (np.swapaxes(E, -1, -2) @ np.cross(h, nu)[..., None])[..., 0]  # (N, 2)
+        c_h = dyn.f_m(omega, h) + (H @ h[..., None])[..., 0]
+        aOm = self.alpha * Om
+        c_chi = (aOm @ h[..., None])[..., 0]
 
         def f(h_hat, chi_ab):
-            h_til = h - h_hat
-            dh = (dyn.f_m(omega, h) + np.einsum('nji,nj->ni', Om, chi_ab)
-                  + np.einsum('nij,nj->ni', H, h_til))
-            dchi = dyn.f_u(nu, omega, h, chi_ab, k) + alpha * np.einsum('nij,nj->ni', Om, h_til)
+            x = chi_ab[..., None]
+            dh = c_h + (OmT @ x - H @ h_hat[..., None])[..., 0]
+            dchi = c_chi + (A @ x - aOm @ h_hat[..., None])[..., 0] \
+                - chi_ab * np.sum(b * chi_ab, -1, keepdims=True)
             return dh, dchi
         return f
 
@@ -134,23 +158,38 @@ class LineObserver:
             return _nlerp(h0, h1, s), (1 - s) * nu0 + s * nu1, (1 - s) * om0 + s * om1
 
         hh, cc = self.h_hat, self.chi_ab
-        for i in range(n_sub):
-            s0, s1 = i / n_sub, (i + 1) / n_sub
-            sm = 0.5 * (s0 + s1)
-            f0 = self.rhs(*inputs(s0))
-            fm = self.rhs(*inputs(sm))
-            f1 = self.rhs(*inputs(s1))
-            k1h, k1c = f0(hh, cc)
-            k2h, k2c = fm(hh + 0.5 * tau * k1h, cc + 0.5 * tau * k1c)
-            k3h, k3c = fm(hh + 0.5 * tau * k2h, cc + 0.5 * tau * k2c)
-            k4h, k4c = f1(hh + tau * k3h, cc + tau * k3c)
-            hh = hh + tau / 6.0 * (k1h + 2 * k2h + 2 * k3h + k4h)
-            cc = cc + tau / 6.0 * (k1c + 2 * k2c + 2 * k3c + k4c)
-        if not (np.all(np.isfinite(hh)) and np.all(np.isfinite(cc))):
-            raise ValueError('observer diverged to non-finite values; state left unchanged '
-                             '(time step too large for the gains?)')
+        with np.errstate(over='ignore', invalid='ignore'):
+            for i in range(n_sub):
+                s0, s1 = i / n_sub, (i + 1) / n_sub
+                sm = 0.5 * (s0 + s1)
+                f0 = self.rhs(*inputs(s0))
+                fm = self.rhs(*inputs(sm))
+                f1 = self.rhs(*inputs(s1))
+                k1h, k1c = f0(hh, cc)
+                k2h, k2c = fm(hh + 0.5 * tau * k1h, cc + 0.5 * tau * k1c)
+                k3h, k3c = fm(hh + 0.5 * tau * k2h, cc + 0.5 * tau * k2c)
+                k4h, k4c = f1(hh + tau * k3h, cc + tau * k3c)
+                hh = hh + tau / 6.0 * (k1h + 2 * k2h + 2 * k3h + k4h)
+                cc = cc + tau / 6.0 * (k1c + 2 * k2c + 2 * k3c + k4c)
+                ok = np.all(np.isfinite(hh), -1) & np.all(np.isfinite(cc), -1)
+                # a line whose integration blew up keeps its previous state (and is reported)
+                hh = np.where(ok[:, None], hh, self.h_hat)
+                cc = self._clamp(np.where(ok[:, None], cc, self.chi_ab), inputs(s1)[0])
+                self.failed = ~ok
+        if self.n_lines and np.all(self.failed):
+            raise ValueError('observer diverged to non-finite values on every line; state '
+                             'left unchanged (time step too large for the gains?)')
         self.h_hat, self.chi_ab = hh, cc
         self._switch(h1)
+
+    def _clamp(self, chi_ab, h):
+        """Scale chi_ab so that CHI_MIN <= |chi| <= chi_max (depth in [1/chi_max, 1 km])."""
+        nrm = np.linalg.norm(dyn.expand_chi(chi_ab, h, self.k), axis=-1, keepdims=True)
+        tiny = nrm[..., 0] < 1e-12
+        if np.any(tiny):      # no direction left: restart it along the first kept axis
+            chi_ab = np.where(tiny[..., None], [CHI_MIN, 0.0], chi_ab)
+            nrm = np.linalg.norm(dyn.expand_chi(chi_ab, h, self.k), axis=-1, keepdims=True)
+        return chi_ab * np.clip(nrm, CHI_MIN, self.chi_max) / nrm
 
     def _switch(self, h):
         """Change the eliminated coordinate with hysteresis, keeping chi continuous."""
@@ -176,13 +215,16 @@ class LineObserver:
 
     def add(self, h, chi):
         """Append lines (h (M, 3), initial chi (M, 3)) to the bank."""
-        other = LineObserver(self.alpha, self.max_substep, self.hysteresis, self.h_min)
+        other = LineObserver(self.alpha, self.max_substep, self.hysteresis, self.h_min,
+                             self.chi_max)
         other.reset(h, chi)
         self.h_hat = np.concatenate([self.h_hat, other.h_hat])
         self.chi_ab = np.concatenate([self.chi_ab, other.chi_ab])
         self.k = np.concatenate([self.k, other.k])
+        self.failed = np.concatenate([self.failed, other.failed])
 
     def remove(self, keep):
         """Keep only the lines where the boolean mask ``keep`` is true."""
         keep = np.asarray(keep, bool)
         self.h_hat, self.chi_ab, self.k = self.h_hat[keep], self.chi_ab[keep], self.k[keep]
+        self.failed = self.failed[keep]

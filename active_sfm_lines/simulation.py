@@ -41,7 +41,7 @@ class SimConfig:
     max_substep: float = 0.005
     hysteresis: float = 0.1
     start_delay: float = 0.0     # robot starts moving after this time (s)
-    nu_abort: float = 50.0       # stop the run when |nu| exceeds this (m/s): it has diverged
+    nu_abort: float = 10.0       # a run whose |nu| exceeds this (m/s) has diverged: halted
     extrinsic: Extrinsic = field(default_factory=Extrinsic)
 
     def law(self):
@@ -123,7 +123,8 @@ class SimResult:
     cam_pos: np.ndarray          # (T, R, 3) camera position in the world
     k: np.ndarray                # (T, R, N) eliminated coordinate
     best_sigma2: np.ndarray      # (R, 2) best reachable eigenvalues at the end
-    stopped: tuple = None        # (time, reason) if the run stopped before its duration
+    stopped: tuple = None        # (time, reason) if the batch stopped before its duration
+    diverged_at: np.ndarray = None   # (R,) time a run's |nu| passed nu_abort, NaN if never
 
     def convergence_time(self, threshold=0.01):
         """Convergence time per (run, line), NaN where not converged."""
@@ -158,6 +159,7 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
     es = {k: [] for k in ('d', 'l', 'h', 'chi_ab')}
     h_prev = tw_prev = None
     stopped = None
+    diverged_at = np.full(R_runs, np.nan)
     for i in range(steps + 1):
         try:
             d, n = transform_line(Rwc[:, None], twc[:, None], d_w, n_w)
@@ -171,8 +173,15 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
             de, le, he = (x.reshape((R_runs, N) + x.shape[1:]) for x in obs.estimate())
             k = obs.k.reshape(R_runs, N)
             cmd = law.command(h_meas, obs.chi().reshape(R_runs, N, 3), k)
-            if np.max(np.linalg.norm(cmd['nu'], axis=-1)) > cfg.nu_abort:
-                raise ValueError(f'|nu| exceeded nu_abort = {cfg.nu_abort} m/s')
+            # a run whose velocity diverged (the paper variant's exponential growth) is halted
+            # where it is and counted; the other runs of the batch go on
+            newly = (np.linalg.norm(cmd['nu'], axis=-1) > cfg.nu_abort) & np.isnan(diverged_at)
+            diverged_at[newly] = i * cfg.dt
+            halt = ~np.isnan(diverged_at)
+            if np.any(halt):
+                law.u_lin[halt] = 0.0
+                for key in ('nu', 'omega', 'u', 'u_lin_dot'):
+                    cmd[key][halt] = 0.0
         except ValueError as exc:
             # the closed loop left the model's domain (e.g. the paper variant's exponential
             # velocity growth): keep what was simulated so far and say why it stopped
@@ -213,7 +222,8 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
         hk = np.take_along_axis(tr['h'][-1], rec['k'][-1][..., None], -1)[:, 0, 0]
         best = best_reachable(cfg.sigma_des, hk)
     return SimResult(
-        t=np.arange(len(rec['error'])) * cfg.dt, stopped=stopped, error=np.array(rec['error']),
+        t=np.arange(len(rec['error'])) * cfg.dt, stopped=stopped, diverged_at=diverged_at,
+        error=np.array(rec['error']),
         true={k: np.array(v) for k, v in tr.items()}, est={k: np.array(v) for k, v in es.items()},
         sigma2=np.array(rec['sigma2']), nu=np.array(rec['nu']), omega=np.array(rec['omega']),
         u=np.array(rec['u']), cam_pos=np.array(rec['pos']), k=np.array(rec['k']),

@@ -46,19 +46,26 @@ class TrackerParams:
         edge_half_length: taps on each side of the step ('edge' profile).
         mask_width: taps averaged along the line direction (odd), against noise.
         threshold: minimum mask response of the tracked polarity for a site to match.
+        two_sided: 'bar' profile only: require the threshold on *each* flank (centre minus
+            left and centre minus right), so that step edges (e.g. occluder borders) do not
+            pass as bars.
         min_ratio, max_ratio: accepted range of the likelihood ratio between a candidate's
             contrast and the contrast found there in the previous frame (ViSP's 1-mu1, 1+mu2).
         irls_iterations: IRLS iterations of the robust line fit.
         tukey_c: Tukey biweight constant, in units of the robust (MAD) residual scale.
         min_scale: floor of the robust scale, so that sub-pixel noise does not reject inliers.
         extremity_sites: candidate sites tried beyond each end per frame (extremity seeking).
+        extremity_max_gap: isolated failing sites tolerated while extending an end.
         min_sites: a line with fewer inlier sites is lost.
         min_fraction: ...or with fewer than this fraction of its expected sites.
         min_length: ...or shorter than this.
         detect_min_length: LSD segments shorter than this are ignored for initialisation.
+        detect_candidates: LSD segments locked per requested line at initialisation.
         refine_iterations: tracking passes on the detection frame to lock a new line.
         refine_extremity_sites: extremity-seeking sites per end during those passes.
         duplicate_angle, duplicate_distance: two lines closer than this (rad, px) are the same.
+        reacquire_interval: while lost, re-detection (ROI LSD, ~2-4 ms) runs every this many
+            frames.
         reacquire_margin: region of interest margin around the last segment when lost.
         reacquire_growth: margin growth per lost frame (the camera keeps moving).
         reacquire_max_margin: cap of that margin.
@@ -76,20 +83,24 @@ class TrackerParams:
     edge_half_length: int = 3
     mask_width: int = 3
     threshold: float = 15.0
+    two_sided: bool = True
     min_ratio: float = 0.5
     max_ratio: float = 1.5
     irls_iterations: int = 4
     tukey_c: float = 4.685
     min_scale: float = 0.2
     extremity_sites: int = 3
+    extremity_max_gap: int = 1
     min_sites: int = 8
     min_fraction: float = 0.3
     min_length: float = 20.0
-    detect_min_length: float = 40.0
+    detect_min_length: float = 20.0
+    detect_candidates: int = 4
     refine_iterations: int = 3
     refine_extremity_sites: int = 20
     duplicate_angle: float = math.radians(3.0)
     duplicate_distance: float = 4.0
+    reacquire_interval: int = 1
     reacquire_margin: float = 30.0
     reacquire_growth: float = 3.0
     reacquire_max_margin: float = 120.0
@@ -108,8 +119,11 @@ class TrackerParams:
             raise ValueError('mask_width must be odd')
         if not 0 < self.min_ratio <= 1 <= self.max_ratio:
             raise ValueError('need 0 < min_ratio <= 1 <= max_ratio')
-        if self.min_sites < 2 or self.irls_iterations < 1:
-            raise ValueError('min_sites must be >= 2 and irls_iterations >= 1')
+        if self.min_sites < 2 or self.irls_iterations < 1 or self.reacquire_interval < 1:
+            raise ValueError('min_sites must be >= 2, irls_iterations and reacquire_interval '
+                             '>= 1')
+        if self.extremity_sites < 0 or self.extremity_max_gap < 0:
+            raise ValueError('extremity_sites and extremity_max_gap must be >= 0')
 
 
 # ----------------------------------------------------------------------------- validation
@@ -137,7 +151,10 @@ def check_camera(K, D=None):
     if not np.all(np.isfinite(K)):
         raise ValueError('K contains non-finite values')
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0]:
-        raise ValueError('K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0')
+        raise ValueError('K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0')
+    if K[0, 1]:
+        # OpenCV's distortion functions ignore the skew term, so it would be inconsistent
+        raise ValueError('K must have zero skew (K[0, 1] = 0), as OpenCV distortion assumes')
     D = np.zeros(5) if D is None else np.asarray(D, dtype=float).ravel()
     if D.size == 0:
         D = np.zeros(5)
@@ -167,13 +184,12 @@ class Camera:
         """Validate and store K (3x3) and D (plumb_bob, None = no distortion)."""
         self.K, self.D = check_camera(K, D)
         self.distorted = bool(np.any(self.D != 0))
-        self.A = self.K[:2, :2].copy()
+        self.f = np.array([self.K[0, 0], self.K[1, 1]])
         self.c = self.K[:2, 2].copy()
-        self.Ainv = np.linalg.inv(self.A)
 
     def normalized(self, u):
         """Undistorted pixels (N, 2) -> normalized image coordinates (N, 2)."""
-        return (u - self.c) @ self.Ainv.T
+        return (u - self.c) / self.f
 
     def distort(self, u):
         """Undistorted pixels (N, 2) -> raw (distorted) pixels (N, 2), as cv2.projectPoints."""
@@ -186,7 +202,7 @@ class Camera:
         rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
         yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], 1) @ self.A.T + self.c
+        return np.stack([xd, yd], 1) * self.f + self.c
 
     def undistort(self, px, normalized=False, accurate=False):
         """Raw pixels (N, 2) -> undistorted pixels (or normalized coordinates) (N, 2)."""
@@ -203,6 +219,21 @@ def _med(a):
     """Median of a 1-D array (upper median for even sizes): np.median is ~10x slower here."""
     k = a.size // 2
     return float(np.partition(a, k)[k])
+
+
+def _outward_run(a, max_gap):
+    """Count of sites, from the segment end outwards, up to the last inlier before a gap.
+
+    ``a`` holds the inlier flags ordered outwards; a gap is more than ``max_gap`` consecutive
+    failures (noise makes isolated failures common at low contrast).
+    """
+    n = a.size
+    fail = np.concatenate([~a, np.ones(max_gap + 1, bool)])
+    gap = fail[:n + 1].copy()
+    for j in range(1, max_gap + 1):        # over the gap length (0-2), not over sites
+        gap &= fail[j:j + n + 1]
+    hits = np.flatnonzero(a[:int(np.argmax(gap))])
+    return int(hits[-1]) + 1 if hits.size else 0
 
 
 def _tls(X, w=None):
@@ -338,10 +369,15 @@ class _Masks:
             u = np.arange(-m, m + 1)
             centre = np.abs(u) <= half
             k = np.where(centre, 1.0 / centre.sum(), -1.0 / (~centre).sum())
+            left = u < -half
+            # centre minus the left flank alone; the right one follows as 2 * k - k_left
+            k_left = np.where(centre, 1.0 / centre.sum(), np.where(left, -1.0 / left.sum(), 0))
         else:
             m = int(p.edge_half_length)
             u = np.arange(-m, m + 1)
             k = np.sign(u) / m
+        self.two_sided = p.profile == 'bar' and p.two_sided
+        kernels = [k, k_left] if self.two_sided else [k]
         self.R = R
         # responses at offsets -(R+1)..R+1: the outer two only serve the sub-pixel parabola
         self.n_resp = 2 * R + 3
@@ -355,10 +391,11 @@ class _Masks:
         self.grid_t = np.repeat(self.tangent, M)
         # response = samples (Ns, W*M) @ A: averages along the tangent and correlates the mask
         # along the normal in one matrix product
-        A = np.zeros((W, M, self.n_resp))
+        A = np.zeros((W, M, len(kernels), self.n_resp))
         for j in range(self.n_resp):      # builds a constant matrix once, not per site
-            A[:, j:j + 2 * m + 1, j] = k / W
-        self.A = A.reshape(W * M, self.n_resp).astype(np.float32)
+            for i, ker in enumerate(kernels):
+                A[:, j:j + 2 * m + 1, i, j] = ker / W
+        self.A = A.reshape(W * M, len(kernels) * self.n_resp).astype(np.float32)
         self.reach = float(reach)
         self.half_w = float((W - 1) / 2.0)
 
@@ -391,6 +428,7 @@ class MovingEdgeLine:
         self.n_expected = 0
         self.sites_px = np.zeros((0, 2))
         self.mean_contrast = 0.0
+        self.motion = 0.0
         self._ref_t = None     # previous inlier positions along the segment (from p0)
         self._ref_c = None     # ... and their contrasts, for the likelihood-ratio test
 
@@ -465,11 +503,15 @@ class MovingEdgeLine:
                   & (qd[:, 1] >= ey) & (qd[:, 1] <= h_img - 1 - ey))
         samples = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR)
         resp = samples.astype(np.float32) @ mk.A
+        R, nr = mk.R, mk.n_resp
+        if mk.two_sided:
+            # weaker of the two centre-minus-flank contrasts: a step edge has one side ~0
+            side = np.abs(resp[:, nr + 1:-1] - resp[:, 1:nr - 1])
+            resp = resp[:, :nr]
         if self.polarity < 0:
             resp = -resp
-        R = mk.R
         inner = resp[:, 1:-1]                      # offsets -R..R
-        valid = inner >= p.threshold
+        valid = (inner - side if mk.two_sided else inner) >= p.threshold
         if use_ratio and self._ref_c is not None:
             cref = np.interp(s, self._ref_t, self._ref_c).astype(np.float32)[:, None]
             valid &= (inner >= p.min_ratio * cref) & (inner <= p.max_ratio * cref)
@@ -514,8 +556,8 @@ class MovingEdgeLine:
         # --- extremity seeking / retraction: contiguous inliers from the old ends outward
         inl_all = np.zeros(len(s), bool)
         inl_all[idx] = w > 0
-        lo_ext = int(np.cumprod(inl_all[E - 1::-1]).sum()) if E else 0
-        hi_ext = int(np.cumprod(inl_all[n_int + 1 + E:]).sum()) if E else 0
+        lo_ext = _outward_run(inl_all[E - 1::-1], p.extremity_max_gap) if E else 0
+        hi_ext = _outward_run(inl_all[n_int + 1 + E:], p.extremity_max_gap) if E else 0
         interior = np.flatnonzero(inl_all[E:n_int + 1 + E])
         if interior.size == 0:
             return self._lose()
@@ -531,8 +573,11 @@ class MovingEdgeLine:
         t0, t1 = float(t.min()), float(t.max())
         if t1 - t0 < p.min_length:
             return self._lose()
+        prev_mid = 0.5 * (self.p0 + self.p1)
         self.p0 = m + t0 * dn
         self.p1 = m + t1 * dn
+        # how far the line jumped this frame: decides which of two colliding tracks is genuine
+        self.motion = abs(float((prev_mid - m) @ nn))
         # --- state for the next frame
         order = np.argsort(t)
         self._ref_t = (t - t0)[order]
@@ -690,11 +735,18 @@ class LineTracker:
         segs = self.detector.detect(image, min_length=p.detect_min_length)
         ids = []
         if endpoints is None:
-            for seg in segs:                          # stops after n_lines accepted
+            # lock a few more candidates than needed (LSD fragments lines at low contrast),
+            # then keep the longest distinct locked lines
+            locked = []
+            for seg in segs[:p.detect_candidates * max(n_lines, 1)]:
+                ln = self._lock(image, seg)
+                if ln is not None:
+                    locked.append(ln)
+            locked.sort(key=lambda ln: -ln.length)
+            for ln in locked:
                 if len(ids) >= n_lines:
                     break
-                ln = self._lock(image, seg)
-                if ln is not None and not self._duplicate(ln):
+                if not self._duplicate(ln):
                     ids.append(self._add(ln))
             return ids
         ends = np.asarray(endpoints, dtype=float)
@@ -704,19 +756,17 @@ class LineTracker:
                if len(segs) else segs)
         for pair in ends:                             # loop over requested lines
             a, b = self.cam.undistort(pair)
-            seg = self._nearest(und, segs, a, b, p.reacquire_angle, p.reacquire_distance)
-            if seg is None:
-                seg = pair.ravel()
-            ln = self._lock(image, seg)
+            j = self._nearest(und, a, b, p.reacquire_angle, p.reacquire_distance)
+            ln = self._lock(image, pair.ravel() if j is None else segs[j])
             if ln is None:
                 raise ValueError(f'no line could be locked near endpoints {pair.tolist()}')
             ids.append(self._add(ln))
         return ids
 
     @staticmethod
-    def _nearest(und, segs, a, b, max_angle, max_dist, exclude=()):
-        """Raw segment of ``segs`` nearest to undistorted a-b (angle, distance), or None."""
-        if len(segs) == 0:
+    def _nearest(und, a, b, max_angle, max_dist, exclude=()):
+        """Index of the (M, 4) undistorted segment nearest to a-b (angle, distance), or None."""
+        if len(und) == 0:
             return None
         d = (b - a) / np.linalg.norm(b - a)
         n = np.array([-d[1], d[0]])
@@ -737,7 +787,7 @@ class LineTracker:
             return None
         cost = ang / max_angle + dist / max_dist
         cost[~good] = np.inf
-        return segs[int(np.argmin(cost))]
+        return int(np.argmin(cost))
 
     def update(self, image):
         """Track all lines into ``image`` (uint8 mono, same size); return a :class:`TrackFrame`."""
@@ -752,19 +802,26 @@ class LineTracker:
             if not ln.lost:
                 continue
             ln.frames_lost += 1
-            if self._reacquire(image, ln):
+            if ln.frames_lost % p.reacquire_interval == 0 and self._reacquire(image, ln):
                 reacquired.append(tid)
             elif ln.frames_lost > p.max_lost_frames:
                 del self.lines[tid]                 # forgotten; ids are never reused
         return self._output(reacquired)
 
     def _resolve_duplicates(self):
-        """If two tracks collapsed onto one line, the weaker one is lost (no id swap)."""
+        """If two tracks collapsed onto one line, the one that jumped there is lost.
+
+        The track that moved less this frame was already on the line and keeps it (ties: the
+        one with more sites), so a drifting track cannot take over another line's id.
+        """
         act = [ln for ln in self.lines.values() if not ln.lost]
         for i, a in enumerate(act):                 # pairs of lines, not sites
             for b in act[i + 1:]:
                 if not a.lost and not b.lost and a.same_line(b):
-                    (a if a.n_sites < b.n_sites else b)._lose()
+                    if abs(a.motion - b.motion) > 1.0:
+                        (a if a.motion > b.motion else b)._lose()
+                    else:
+                        (a if a.n_sites < b.n_sites else b)._lose()
 
     def _reacquire(self, image, ln):
         """Look for ``ln`` again near its last position with LSD in a region of interest."""
@@ -781,12 +838,11 @@ class LineTracker:
         dist_tol = p.reacquire_distance + (grow - p.reacquire_margin)
         tried = []
         for _ in range(3):                          # a few candidates, best first
-            seg = self._nearest(und, segs, ln.p0, ln.p1, p.reacquire_angle, dist_tol, tried)
-            if seg is None:
+            j = self._nearest(und, ln.p0, ln.p1, p.reacquire_angle, dist_tol, tried)
+            if j is None:
                 return False
-            tried.append(int(np.flatnonzero((segs == seg).all(1))[0]))
+            tried.append(j)
             # a candidate on another tracked line belongs to that line
-            j = tried[-1]
             if self._on_active_line(und[j, :2], und[j, 2:], ln.id):
                 continue
             new = self._extended_candidate(ln, und[j])
@@ -798,7 +854,7 @@ class LineTracker:
             # the sign of h continues from the last tracked normal
             if ln.h is not None and trial.h @ ln.h < 0:
                 trial.h = -trial.h
-            self.lines[ln.id] = trial
+            ln.__dict__.update(trial.__dict__)      # same object and id, new state
             return True
         return False
 

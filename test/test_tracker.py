@@ -17,7 +17,7 @@ HIDDEN_LINE = 1
 
 
 def angles(h_est, h_true):
-    """Sign-free angles (rad) between rows of h_est and rows of h_true, shape (M, N)."""
+    """Return sign-free angles in rad between rows of h_est and of h_true, shape (M, N)."""
     return np.arccos(np.clip(np.abs(np.asarray(h_est) @ np.asarray(h_true).T), 0.0, 1.0))
 
 
@@ -196,6 +196,17 @@ def test_initialize_from_endpoints_keeps_requested_order(seq):
     assert np.all(np.diag(a) < 1e-3)
 
 
+def test_hough_fallback_initialises_the_same_lines(seq):
+    img = render_lines(seq[0], K, rng=13)
+    tr = LineTracker(K)
+    assert tr.detector.backend == 'lsd'          # this OpenCV build has LSD
+    tr.detector.backend = 'hough'                # the documented Canny + HoughLinesP path
+    ids = tr.initialize(img, n_lines=3)
+    a = angles(np.stack([tr.lines[i].h for i in ids]), true_normals(seq[0]))
+    assert sorted(a.argmin(1)) == [0, 1, 2]
+    assert np.all(a.min(1) < 1e-3)
+
+
 def test_two_tracks_on_one_line_do_not_coexist(seq):
     img = render_lines(seq[0], K, rng=5)
     ends = project_points(seq[0, :1], K)
@@ -240,6 +251,10 @@ def test_bad_input_raises_value_error():
         LineTracker(np.diag([600.0, -600.0, 1.0]))
     with pytest.raises(ValueError, match='plumb_bob'):
         LineTracker(K, D=[0.1, 0.2, 0.3])
+    K_skew = K.copy()
+    K_skew[0, 1] = 1.0
+    with pytest.raises(ValueError, match='zero skew'):
+        LineTracker(K_skew)
     with pytest.raises(ValueError, match='does not match the image'):
         LineTracker(K).update(np.zeros((200, 200), np.uint8))   # cx = 320 outside a 200 px
     with pytest.raises(ValueError, match='does not match the image'):
