@@ -139,10 +139,12 @@ def test_paper_law_null_space_grows_like_exp_k2():
         h = res.true['h'][:, 0, 0]
         nu = res.nu[:, 0]
         perp = np.linalg.norm(nu - h * np.sum(nu * h, -1, keepdims=True), axis=-1)
-        sel = (t > 1.0) & (t < t[-1] - 0.2)
+        t_end = min(t[-1], res.diverged_at[0])     # halted once |nu| > nu_abort
+        sel = (t > 1.0) & (t < t_end - 0.2)
+        assert sel.sum() > 300
         slope = np.polyfit(t[sel], np.log(perp[sel]), 1)[0]
         assert abs(slope - k2) < 0.1 * k2, slope
-        assert np.linalg.norm(nu[-1]) > 3 * np.linalg.norm(nu[0])
+        assert np.linalg.norm(nu[sel][-1]) > 3 * np.linalg.norm(nu[0])
 
 
 def test_planar_commands_lie_in_base_span():
