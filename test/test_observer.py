@@ -88,12 +88,52 @@ def test_switching_keeps_estimate_continuous():
     assert np.isfinite(before).all()
 
 
-def test_planar_run_with_switching_converges():
-    """A base whose h drifts: the eliminated coordinate may change; estimates converge."""
-    from active_sfm_lines.simulation import planar_scenario
-    cfg = SimConfig(duration=6.0, base='planar', hysteresis=0.02)
-    res = planar_scenario(cfg, n_lines=3, seed=3)
-    assert res.error[-1].max() < 0.01
+def test_switching_during_a_run_is_continuous_and_converges():
+    """The camera rolls 90 deg about its optical axis: h_x and h_y trade places, k switches."""
+    p = np.array([0.2, 0.1, 2.0])
+    d_w = np.array([0.1, 1.0, 0.05])
+    d_w /= np.linalg.norm(d_w)
+    n_w = np.cross(p, d_w)
+    v, w = np.array([0.3, -0.2, 0.1]), np.array([0.0, 0.0, np.pi / 6])
+    dt, T = 1 / 30, 4.0
+    ts = np.arange(0, T + 1e-9, dt)
+    lines = []
+    for t in ts:
+        R, tt = se3_exp(v * t, w * t)
+        lines.append(binormalized_from_euclidean(*transform_line(R, tt, d_w, n_w)))
+    obs = LineObserver(alpha=2000.0, hysteresis=0.1)
+    h0 = lines[0][2]
+    obs.reset(h0[None], (np.cross(h0, [1.0, 0.0, 0.0]) / 1.5)[None])
+    tw = dyn.paper_twist(v, w)
+    ks, chis, errs = [obs.k[0]], [obs.chi()[0]], []
+    for i in range(1, len(ts)):
+        obs.update(lines[i - 1][2][None], lines[i][2][None], tw, tw, dt)
+        ks.append(obs.k[0])
+        chis.append(obs.chi()[0])
+        errs.append(line_error(*lines[i], *(x[0] for x in obs.estimate())))
+    ks, chis = np.array(ks), np.array(chis)
+    switch = np.flatnonzero(np.diff(ks) != 0)
+    assert len(switch) >= 1 and ks[0] != ks[-1]
+    steps = np.linalg.norm(np.diff(chis, axis=0), axis=-1)
+    late = np.arange(len(steps)) > len(steps) // 3      # after the initial transient
+    # a switch does not make the estimate jump more than an ordinary step
+    assert steps[switch].max() <= 2 * steps[late & ~np.isin(np.arange(len(steps)), switch)].max()
+    assert errs[-1] < 1e-3
+
+
+def test_thirty_hz_measurements_converge():
+    cfg = SimConfig(duration=2.0, dt=1 / 30)
+    res = paper_scenario(cfg, runs=20, seed=8)
+    assert res.error[-1].max() < 1e-3
+
+
+def test_montecarlo_two_hundred_lines():
+    """Acceptance: 200 seeded random lines, no failure, median convergence time <= 1 s."""
+    from active_sfm_lines.metrics import montecarlo_summary
+    res = paper_scenario(SimConfig(), runs=200, seed=0)
+    s = montecarlo_summary(res.error[-1], res.convergence_time())
+    assert s['failures'] == 0
+    assert s['convergence_time']['median'] <= 1.0
 
 
 @pytest.mark.parametrize('bad,match', [
