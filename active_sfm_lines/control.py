@@ -67,31 +67,35 @@ def _h_k(h, k):
     return np.take_along_axis(h, np.asarray(k, np.intp)[..., None], -1)[..., 0]
 
 
-def eigenvalues(nu, h, k):
-    """Eigenvalues [sigma_1^2, sigma_2^2] (ascending) of Omega Omega^T, closed form."""
+def eigenvalues(nu, h, k, hk=None):
+    """Eigenvalues [sigma_1^2, sigma_2^2] (ascending) of Omega Omega^T, closed form.
+
+    ``hk``: h_k, if already at hand (the same for the three functions below).
+    """
+    hk = _h_k(h, k) if hk is None else hk
     s2 = np.sum(nu * h, -1) ** 2
-    return np.stack([s2, s2 / _h_k(h, k) ** 2], -1)
+    return np.stack([s2, s2 / hk ** 2], -1)
 
 
-def eigen_jacobian(nu, h, k):
+def eigen_jacobian(nu, h, k, hk=None):
     """J_nu (..., 2, 3) of eq. (dsigma): d sigma_i^2 / d nu = 2 (nu^T h) c_i h^T."""
-    c = np.stack([np.ones(np.shape(h)[:-1]), 1.0 / _h_k(h, k) ** 2], -1)
-    return 2.0 * np.sum(nu * h, -1)[..., None, None] * c[..., :, None] * h[..., None, :]
+    hk = _h_k(h, k) if hk is None else hk
+    s = 2.0 * np.sum(nu * h, -1)[..., None, None]
+    return s * np.stack([h, h / hk[..., None] ** 2], -2)
 
 
-def eigen_jacobian_h(nu, h, k):
+def eigen_jacobian_h(nu, h, k, hk=None):
     """J_s (..., 2, 3): derivative of [sigma_1^2, sigma_2^2] w.r.t. h at fixed nu.
 
     sigma_1^2 = (nu^T h)^2 and sigma_2^2 = (nu^T h)^2 / h_k^2 give
     d sigma_1^2 / dh = 2 (nu^T h) nu^T and
     d sigma_2^2 / dh = 2 (nu^T h) nu^T / h_k^2 - 2 (nu^T h)^2 / h_k^3 e_k^T.
     """
+    hk = (_h_k(h, k) if hk is None else hk)[..., None]
     s = np.sum(nu * h, -1)[..., None]
-    hk = _h_k(h, k)[..., None]
-    ek = np.eye(3)[np.broadcast_to(np.asarray(k, np.intp), np.shape(h)[:-1])]
-    row1 = 2 * s * nu
-    row2 = row1 / hk ** 2 - 2 * s ** 2 / hk ** 3 * ek
-    return np.stack([np.broadcast_to(row1, row2.shape), row2], -2)
+    ek = np.arange(3) == np.asarray(k)[..., None]
+    row1 = 2 * s * nu + 0 * h
+    return np.stack([row1, row1 / hk ** 2 - 2 * s ** 2 / hk ** 3 * ek], -2)
 
 
 def best_reachable(sigma_des, h_k):
@@ -106,14 +110,15 @@ def best_reachable(sigma_des, h_k):
     return np.stack([s, s * r], -1)
 
 
-def hold_matrices(h, chi_hat, nu_map, omega_map):
-    """h_dot of every line as a linear function of the actuation: h_dot_i = B_i u.
+def hold_matrices(h, chi_hat, P, Q, S):
+    """Return h_dot of every line as linear in the actuation: B_lin u_lin + B_ang u_ang.
 
-    h_dot_i = omega x h_i + (nu^T h_i)(h_i x chi_i) (eq. hdyn with d / l = chi), and
-    nu = nu_map u, omega = omega_map u, so B_i = -[h_i]x omega_map + (h_i x chi_i) h_i^T nu_map.
+    h_dot_i = omega x h_i + (nu^T h_i)(h_i x chi_i) (eq. hdyn with d / l = chi), with
+    nu = P u_lin + Q u_ang and omega = S u_ang, so B_lin = (h_i x chi_i) h_i^T P and
+    B_ang = -[h_i]x S + (h_i x chi_i) h_i^T Q.
     """
-    hx = np.cross(h, chi_hat)
-    return (-skew(h) @ omega_map + np.einsum('...ni,...nj,jk->...nik', hx, h, nu_map))
+    hx = np.cross(h, chi_hat)[..., :, None]
+    return hx * (h @ P)[..., None, :], -skew(h) @ S + hx * (h @ Q)[..., None, :]
 
 
 @dataclass
@@ -203,31 +208,29 @@ class ActiveLaw:
             raise ValueError('h and chi_hat must both be (..., N, 3)')
         k = dyn.eliminated_index(h) if k is None else np.asarray(k, np.intp)
         u_lin = self.u_lin
+        u = u_lin[..., None]
         P, Q, S = self.P, self.Q, self.S
         # u_ang = C u_lin minimises sum |h_dot_i|^2 (least squares hold of the normals)
-        B_lin = hold_matrices(h, chi_hat, P, np.zeros((3, P.shape[1])))
-        B_ang = hold_matrices(h, chi_hat, Q, S)
-        M = np.einsum('...nji,...njk->...ik', B_ang, B_ang)
-        r = np.einsum('...nji,...njk->...ik', B_ang, B_lin)
-        C = -pinv(M, self.rcond) @ r                          # (..., n_ang, n_lin)
-        A = P + Q @ C                                         # nu = A u_lin
-        nu = np.einsum('ij,...j->...i', P, u_lin) + np.einsum('ij,...jk,...k->...i', Q, C, u_lin)
-        u_ang = np.einsum('...ij,...j->...i', C, u_lin)
-        omega = np.einsum('ij,...j->...i', S, u_ang)
-        sigma2 = eigenvalues(nu[..., None, :], h, k).mean(-2)
-        J = eigen_jacobian(nu[..., None, :], h, k).mean(-3) @ A   # eigenvalues vs u_lin
+        B_lin, B_ang = hold_matrices(h, chi_hat, P, Q, S)
+        Bt = np.swapaxes(B_ang, -1, -2)
+        C = -pinv((Bt @ B_ang).sum(-3), self.rcond) @ (Bt @ B_lin).sum(-3)  # (.., n_ang, n_lin)
+        A = P + Q @ C                                          # nu = A u_lin
+        nu = (A @ u)[..., 0]
+        u_ang = (C @ u)[..., 0]
+        omega = u_ang @ S.T
+        nu_n = nu[..., None, :]
+        hk = _h_k(h, k)
+        sigma2 = eigenvalues(nu_n, h, k, hk).mean(-2)
+        J = eigen_jacobian(nu_n, h, k, hk).mean(-3) @ A      # eigenvalues vs u_lin
         Jp = pinv(J, self.rcond)
         # drift of the eigenvalues through h_dot (J_s s_dot of eq. dsigma), compensated when
         # the actuation cannot hold h (planar base); zero in 6 dof with an exact hold
-        h_dot = np.einsum('...nij,...j->...ni', B_lin, u_lin) + \
-            np.einsum('...nij,...j->...ni', B_ang, u_ang)
-        drift = np.einsum('...nij,...nj->...i', eigen_jacobian_h(nu[..., None, :], h, k),
-                          h_dot) / h.shape[-2]
+        h_dot = (B_lin @ u[..., None, :, :] + B_ang @ u_ang[..., None, :, None])[..., 0]
+        drift = (eigen_jacobian_h(nu_n, h, k, hk) @ h_dot[..., None])[..., 0].mean(-2)
         e = self.k1 * (self.sigma_des - sigma2) - self.feedforward * drift
         N = np.eye(J.shape[-1]) - Jp @ J
         s = 1.0 if self.variant == 'paper' else -1.0
-        u_dot = (np.einsum('...ij,...j->...i', Jp, e)
-                 + s * self.k2 * np.einsum('...ij,...j->...i', N, u_lin))
+        u_dot = (Jp @ e[..., None] + s * self.k2 * (N @ u))[..., 0]
         if np.isfinite(self.nu_max):
             u_dot = self._respect_speed_limit(u_lin, u_dot, J, e)
         nrm = np.linalg.norm(u_dot, axis=-1, keepdims=True)

@@ -38,6 +38,11 @@ def check_vec3(name, x):
 
 def check_unit(name, x, tol=UNIT_TOL):
     """Return ``x`` if every 3-vector in it has unit norm within ``tol``; else ValueError."""
+    a = np.asarray(x, dtype=float)
+    if a.ndim and a.shape[-1] == 3:
+        n2 = np.sum(a * a, -1)
+        if np.all(np.abs(n2 - 1.0) <= tol):     # fast path; NaN and Inf fail this test
+            return a
     a = check_vec3(name, x)
     nrm = np.linalg.norm(a, axis=-1)
     if np.any(nrm < 1e-12):

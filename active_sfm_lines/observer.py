@@ -44,7 +44,7 @@ def gain_matrix(Om, alpha, h_min=H_MIN):
     _, S, Vt = np.linalg.svd(Om, full_matrices=True)
     c = np.concatenate([np.maximum(2.0 * np.sqrt(alpha) * S, h_min),
                         np.ones(S.shape[:-1] + (1,))], axis=-1)
-    return np.einsum('...ki,...k,...kj->...ij', Vt, c, Vt)
+    return (np.swapaxes(Vt, -1, -2) * c[..., None, :]) @ Vt
 
 
 def _nlerp(a, b, s):
@@ -107,31 +107,39 @@ class LineObserver:
         self.k = dyn.eliminated_index(h)
         self.chi_ab = self._clamp(dyn.reduce_chi(chi, self.k), h)
 
-    def rhs(self, h, nu, omega):
+    def rhs(self, h, nu, omega, H=None):
         """Return the observer vector field f(h_hat, chi_ab) for fixed inputs (eq. obs_z).
 
-        Everything that depends only on the inputs is computed once: with chi = E chi_ab,
+        Everything that depends only on the inputs is computed once. With chi = E chi_ab,
         eq. (chidyn) restricted to the kept rows is f_u = A chi_ab - chi_ab (b^T chi_ab) with
-        A = S [omega]x E and b = E^T (h x nu) (S selects the kept rows), since
-        nu^T (chi x h) = chi^T (h x nu). This is the same function as :func:`dynamics.f_u`.
+        A = S [omega]x E (S selects the kept rows) and b = E^T [h]x nu = -([h]x E)^T nu,
+        since nu^T (chi x h) = chi^T (h x nu): the same function as :func:`dynamics.f_u`.
+        Omega h = 0, so alpha Omega (h - h_hat) = -alpha Omega h_hat. ``H``: the gain to use
+        (default: computed from this Omega).
         """
         k = self.k
-        E = dyn.elimination_matrix(h, k)                         # (N, 3, 2)
-        OmT = np.sum(nu * h, -1)[:, None, None] * (skew(h) @ E)   # (N, 3, 2)
+        rows = np.arange(len(k))
+        sel = dyn.OTHERS[k]
+        E = dyn._EYE32[k]                                            # (N, 3, 2), a copy
+        E[rows, k, :] = -h[rows[:, None], sel] / h[rows, k][:, None]   # eq. (chiz)
+        Sh = skew(h)
+        hxE = Sh @ E                                                 # [h]x E
+        OmT = np.sum(nu * h, -1)[:, None, None] * hxE                # Omega^T, eq. (omega)
         Om = np.swapaxes(OmT, -1, -2)
-        H = gain_matrix(Om, self.alpha, self.h_min)
-        A = (skew(omega) @ E)[np.arange(len(k))[:, None], dyn.OTHERS[k]]   # (N, 2, 2)
-        b = (np.swapaxes(E, -1, -2) @ np.cross(h, nu)[..., None])[..., 0]  # (N, 2)
-        c_h = dyn.f_m(omega, h) + (H @ h[..., None])[..., 0]
+        if H is None:
+            H = gain_matrix(Om, self.alpha, self.h_min)
+        A = (skew(omega) @ E)[rows[:, None], sel]                    # (N, 2, 2)
+        b = -(np.swapaxes(hxE, -1, -2) @ np.asarray(nu)[..., None])[..., 0]
+        c_h = (H @ h[..., None] - Sh @ np.asarray(omega)[..., None])[..., 0]  # f_m + H h
         aOm = self.alpha * Om
-        c_chi = (aOm @ h[..., None])[..., 0]
 
         def f(h_hat, chi_ab):
             x = chi_ab[..., None]
-            dh = c_h + (OmT @ x - H @ h_hat[..., None])[..., 0]
-            dchi = c_chi + (A @ x - aOm @ h_hat[..., None])[..., 0] \
-                - chi_ab * np.sum(b * chi_ab, -1, keepdims=True)
+            hh = h_hat[..., None]
+            dh = c_h + (OmT @ x - H @ hh)[..., 0]
+            dchi = (A @ x - aOm @ hh)[..., 0] - chi_ab * np.sum(b * chi_ab, -1, keepdims=True)
             return dh, dchi
+        f.H = H
         return f
 
     def update(self, h0, h1, twist0, twist1, dt):
@@ -163,8 +171,8 @@ class LineObserver:
                 s0, s1 = i / n_sub, (i + 1) / n_sub
                 sm = 0.5 * (s0 + s1)
                 f0 = self.rhs(*inputs(s0))
-                fm = self.rhs(*inputs(sm))
-                f1 = self.rhs(*inputs(s1))
+                fm = self.rhs(*inputs(sm), H=f0.H)      # H: a gain, held over the sub-step
+                f1 = self.rhs(*inputs(s1), H=f0.H)
                 k1h, k1c = f0(hh, cc)
                 k2h, k2c = fm(hh + 0.5 * tau * k1h, cc + 0.5 * tau * k1c)
                 k3h, k3c = fm(hh + 0.5 * tau * k2h, cc + 0.5 * tau * k2c)
@@ -182,19 +190,28 @@ class LineObserver:
         self.h_hat, self.chi_ab = hh, cc
         self._switch(h1)
 
+    def _chi_norm(self, chi_ab, h):
+        """|chi| with chi_k = -(h_a chi_a + h_b chi_b) / h_k (eq. chiz), shape (N, 1)."""
+        rows = np.arange(len(self.k))
+        h_ab = h[rows[:, None], dyn.OTHERS[self.k]]
+        chi_k = np.sum(h_ab * chi_ab, -1) / h[rows, self.k]
+        return np.sqrt(np.sum(chi_ab ** 2, -1) + chi_k ** 2)[:, None]
+
     def _clamp(self, chi_ab, h):
         """Scale chi_ab so that CHI_MIN <= |chi| <= chi_max (depth in [1/chi_max, 1 km])."""
-        nrm = np.linalg.norm(dyn.expand_chi(chi_ab, h, self.k), axis=-1, keepdims=True)
+        nrm = self._chi_norm(chi_ab, h)
         tiny = nrm[..., 0] < 1e-12
         if np.any(tiny):      # no direction left: restart it along the first kept axis
             chi_ab = np.where(tiny[..., None], [CHI_MIN, 0.0], chi_ab)
-            nrm = np.linalg.norm(dyn.expand_chi(chi_ab, h, self.k), axis=-1, keepdims=True)
+            nrm = self._chi_norm(chi_ab, h)
         return chi_ab * np.clip(nrm, CHI_MIN, self.chi_max) / nrm
 
     def _switch(self, h):
         """Change the eliminated coordinate with hysteresis, keeping chi continuous."""
         a = np.abs(h)
         best = np.argmax(a, -1)
+        if np.array_equal(best, self.k):
+            return
         cur = np.take_along_axis(a, self.k[:, None], -1)[:, 0]
         swap = (best != self.k) & (a[np.arange(len(best)), best] > (1 + self.hysteresis) * cur)
         if np.any(swap):

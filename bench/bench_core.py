@@ -21,26 +21,33 @@ from active_sfm_lines.simulation import (paper_scenario, planar_scenario,  # noq
                                          SimConfig)
 
 
-def step_cost(n_lines, dt=0.005, planar=False, reps=400):
-    """Median and p95 seconds of one observer update + one law command for n_lines."""
+def step_cost(n_lines, dt=0.005, planar=False, reps=400, runs=None):
+    """Median and p95 seconds of one observer update + one law command.
+
+    ``runs=None``: n_lines lines of one camera. ``runs=R``: R independent cameras with one
+    line each (the Monte Carlo batch), n_lines ignored.
+    """
     rng = np.random.default_rng(0)
-    h = rng.normal(size=(n_lines, 3))
+    m = n_lines if runs is None else runs
+    h = rng.normal(size=(m, 3))
     h /= np.linalg.norm(h, axis=-1, keepdims=True)
-    chi = np.cross(h, rng.normal(size=(n_lines, 3)))
+    chi = np.cross(h, rng.normal(size=(m, 3)))
     obs = LineObserver(max_substep=0.005)
     obs.reset(h, chi)
     law = ActiveLaw(Planar() if planar else None)
-    law.reset(np.full(2 if planar else 3, 0.2))
+    n_lin = 2 if planar else 3
+    law.reset(np.full(n_lin if runs is None else (runs, n_lin), 0.2))
     tw = dyn.paper_twist(np.array([0.1, 0.0, 0.2]), np.array([0.0, 0.1, 0.0]))
     # a consistent next measurement: h moved by its model derivative over dt
     d, l = dyn.line_from_chi(chi)
     h1 = h + dt * dyn.h_dot(*tw, d, l, h)
     h1 /= np.linalg.norm(h1, axis=-1, keepdims=True)
+    shape = (m, 3) if runs is None else (runs, 1, 3)
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
         obs.update(h, h1, tw, tw, dt)
-        c = law.command(h, obs.chi())
+        c = law.command(h.reshape(shape), obs.chi().reshape(shape))
         law.advance(c['u_lin_dot'], dt)
         times.append(time.perf_counter() - t0)
     times = np.array(times[20:])
@@ -57,6 +64,9 @@ def main():
               f'{goal} |')
     m, p = step_cost(3, planar=True)
     print(f'| planar, 3 lines | {m * 1e6:.0f} | {p * 1e6:.0f} | {m * 1e6 / 3:.0f} | |')
+    m, p = step_cost(1, runs=200, reps=100)
+    print(f'| batch of 200 cameras x 1 line (Monte Carlo) | {m * 1e6:.0f} | {p * 1e6:.0f} | '
+          f'{m * 1e6 / 200:.1f} | <= 50 us per line-step |')
     m, p = step_cost(3, dt=1 / 30)
     print(f'| 6 dof, 3 lines, 30 Hz interval (7 sub-steps) | {m * 1e6:.0f} | {p * 1e6:.0f} | '
           f'{m * 1e6 / 3:.0f} | |')

@@ -166,3 +166,25 @@ def test_bad_step_and_twist_raise():
         obs.update(np.vstack([h, h]), np.vstack([h, h]), tw, tw, 0.01)
     with pytest.raises(ValueError, match='alpha'):
         obs.set_gains(-1.0)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_observer_field_is_eq_obs_z(seed):
+    """The fused vector field equals eq. (obs_z) written with the dynamics module."""
+    from active_sfm_lines.observer import gain_matrix
+    rng = np.random.default_rng(seed)
+    h = rng.normal(size=(3, 3))
+    h /= np.linalg.norm(h, axis=-1, keepdims=True)
+    obs = LineObserver(alpha=1500.0)
+    obs.reset(h, np.cross(h, rng.normal(size=(3, 3))))
+    nu, omega = rng.normal(size=3), rng.normal(size=(3, 3))
+    h_hat = h + 0.05 * rng.normal(size=(3, 3))
+    chi_ab = rng.normal(size=(3, 2))
+    dh, dchi = obs.rhs(h, nu, omega)(h_hat, chi_ab)
+    Om = dyn.omega_matrix(nu, h, obs.k)
+    H = gain_matrix(Om, 1500.0)
+    h_til = h - h_hat
+    assert np.allclose(dh, dyn.reduced_h_dot(nu, omega, h, chi_ab, obs.k)
+                       + np.einsum('nij,nj->ni', H, h_til), atol=1e-10)
+    assert np.allclose(dchi, dyn.f_u(nu, omega, h, chi_ab, obs.k)
+                       + 1500.0 * np.einsum('nij,nj->ni', Om, h_til), atol=1e-9)
