@@ -228,7 +228,8 @@ class LineObserver:
         """Return the binormalized estimate per line: d = chi / |chi|, l = 1 / |chi|, h."""
         h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
         d, l = dyn.line_from_chi(dyn.expand_chi(self.chi_ab, h, self.k))
-        return d, l, h
+        # the clamp acts with the measured h; expanded with h_hat the depth may differ slightly
+        return d, np.clip(l, 1.0 / self.chi_max, 1.0 / CHI_MIN), h
 
     def add(self, h, chi):
         """Append lines (h (M, 3), initial chi (M, 3)) to the bank."""
