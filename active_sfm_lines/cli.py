@@ -1,4 +1,4 @@
-"""Command-line entry point ``active-sfm-lines`` with subcommands.
+"""Command-line entry point ``active-sfm-lines`` with subcommands (simulate, montecarlo, demo).
 
 Every subcommand accepts ``--json PATH`` and writes a summary there.
 """
@@ -115,6 +115,21 @@ def cmd_montecarlo(a):
     return 0
 
 
+def cmd_demo(a):
+    """Run the closed loop over DDS (sim_base, estimator, controller); errors and figures."""
+    from .demo import run_demo
+    if not a.duration > 0:
+        raise ValueError('--duration must be > 0')
+    s, paths = run_demo(a.duration, a.lines, a.seed, a.output)
+    for ln in s['lines']:
+        c = ln['convergence_time']
+        print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
+              f"{'not converged' if c is None else f'{c:.3f} s'}")
+    print('figures: ' + ', '.join(paths))
+    _write_json(a.json, s)
+    return 0
+
+
 def main(argv=None):
     """Parse arguments and dispatch to a subcommand; exit status 2 on bad input."""
     ap = argparse.ArgumentParser(prog='active-sfm-lines', description=__doc__)
@@ -129,6 +144,13 @@ def main(argv=None):
     _sim_args(p)
     p.add_argument('--runs', type=int, default=200, help='number of random lines (200)')
     p.set_defaults(func=cmd_montecarlo)
+    p = sub.add_parser('demo', help='closed loop over ROS 2 / DDS with the simulated base')
+    p.add_argument('--lines', type=int, choices=(1, 2, 3), default=3, help='number of lines')
+    p.add_argument('--duration', type=float, default=10.0, help='run time, s (10)')
+    p.add_argument('--seed', type=int, default=0, help='sim_base random seed (0)')
+    p.add_argument('--output', default='out/demo', help='figure directory')
+    p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
+    p.set_defaults(func=cmd_demo)
     a = ap.parse_args(argv)
     try:
         return a.func(a)

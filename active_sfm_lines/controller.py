@@ -1,0 +1,197 @@
+"""ROS-free controller core: the planar eigenvalue-regulation law with safety around it.
+
+At each control period the ``controller`` node calls :meth:`Controller.step` with the current
+time; the core returns the planar base command u = (vx, vy, wz) (base_link) and a state:
+
+* ``waiting`` -- no (or stale) normals, estimates or odometry: zero. Inputs older than
+  ``input_timeout`` (receive time) are stale; when they come back the motion restarts from
+  rest.
+* ``starting`` -- the law is singular at rest (J = 0 at nu = 0), so the base accelerates at
+  ``accel_max`` along :meth:`control.ActiveLaw.informative_direction` up to ``start_speed``;
+  then the law takes over with that velocity as its state.
+* ``active`` -- :meth:`control.ActiveLaw.command` on the measured normals and the estimated chi
+  of the ids present in both; (vx, vy) follow the law's own velocity state, bounded by the law
+  (|(vx, vy)| <= ``speed_max``, |d(vx, vy)/dt| <= ``accel_max``); wz is the law's hold term,
+  bounded by ``wz_max`` and rate-limited by ``wz_accel_max``.
+* ``converged`` (if ``stop_on_convergence``: every line's estimate is steady, see
+  :class:`estimator.ConvergenceMonitor`), ``done`` (after ``max_duration`` of motion):
+  zero, final.
+
+Stops (waiting, converged, done, shutdown) are immediate zeros, not ramps: the acceleration
+limit applies to every non-zero command.
+"""
+
+import numpy as np
+
+from .base import Extrinsic
+from .control import ActiveLaw, Planar
+from .estimator import ConvergenceMonitor
+from .geometry import check_finite
+
+STATES = ('waiting', 'starting', 'active', 'converged', 'done')
+
+
+class Controller:
+    """Eigenvalue regulation on an omnidirectional base with limits and timeouts."""
+
+    def __init__(self, extrinsic=None, k1=1.0, k2=1.0, sigma_des=(0.1, 0.2),
+                 variant='bounded', speed_max=0.5, accel_max=1.0, wz_max=0.5,
+                 wz_accel_max=2.0, start_speed=0.2, input_timeout=0.25, max_duration=60.0,
+                 stop_on_convergence=False, convergence_rate=0.05):
+        """Create the controller; parameters as in the module docstring."""
+        self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
+        self.law = ActiveLaw(Planar(self.extrinsic), k1, k2, sigma_des, variant,
+                             nu_max=speed_max, nu_dot_max=accel_max)
+        self.monitor = ConvergenceMonitor(convergence_rate)
+        self.wz_max = self.wz_accel_max = self.start_speed = None
+        self.input_timeout = self.max_duration = None
+        self.set_params(wz_max=wz_max, wz_accel_max=wz_accel_max, start_speed=start_speed,
+                        input_timeout=input_timeout, max_duration=max_duration)
+        self.stop_on_convergence = bool(stop_on_convergence)
+        self.normals = self.estimates = None     # (t_receive, ids, array)
+        self.t_odom = None
+        self.state = 'waiting'
+        self.u = np.zeros(3)
+        self.t_prev = None
+        self.t_motion = None                     # time the motion started
+        self.converged = {}
+        self.u_lin_dot = None
+        self.direction = None
+
+    # -- parameters -----------------------------------------------------------------------
+    def set_params(self, **kw):
+        """Change parameters at run time; ValueError (and no change) if any is out of range.
+
+        Law gains (k1, k2, sigma_des, variant) and the limits speed_max, accel_max (the law's
+        nu_max, nu_dot_max), wz_max, wz_accel_max, start_speed, input_timeout, max_duration.
+        """
+        law_kw = {}
+        for a, b in (('speed_max', 'nu_max'), ('accel_max', 'nu_dot_max')):
+            if a in kw:
+                law_kw[b] = kw.pop(a)
+        for g in ('k1', 'k2', 'sigma_des', 'variant'):
+            if g in kw:
+                law_kw[g] = kw.pop(g)
+        for name, v in kw.items():
+            if name not in ('wz_max', 'wz_accel_max', 'start_speed', 'input_timeout',
+                            'max_duration', 'stop_on_convergence'):
+                raise ValueError(f'unknown controller parameter {name!r}')
+            if name != 'stop_on_convergence' and not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {v}')
+        for name in ('nu_max', 'nu_dot_max'):
+            if name in law_kw and not np.isfinite(law_kw[name]):
+                raise ValueError(f'{name} must be finite, got {law_kw[name]}')
+        start = kw.get('start_speed', self.start_speed)
+        vmax = law_kw.get('nu_max', getattr(self.law, 'nu_max', np.inf))
+        if start is not None and start > vmax:
+            raise ValueError(f'start_speed {start} exceeds speed_max {vmax}')
+        if law_kw:
+            self.law.set_gains(**law_kw)
+        for name, v in kw.items():
+            setattr(self, name, bool(v) if name == 'stop_on_convergence' else float(v))
+
+    @property
+    def speed_max(self):
+        """Bound on |(vx, vy)| (m/s)."""
+        return self.law.nu_max
+
+    @property
+    def accel_max(self):
+        """Bound on |d(vx, vy)/dt| (m/s^2)."""
+        return self.law.nu_dot_max
+
+    # -- inputs ---------------------------------------------------------------------------
+    def set_normals(self, now, ids, h):
+        """Latest measured normals (ids (N,), unit h (N, 3)) received at time ``now``."""
+        h = check_finite('normals', h).reshape(-1, 3)
+        self.normals = (float(now), np.asarray(ids).reshape(-1).astype(np.int64), h)
+
+    def set_estimates(self, now, stamp, ids, chi):
+        """Latest chi estimates (N, 3) of ``ids``, received at ``now``, of stamp ``stamp``."""
+        chi = check_finite('chi estimates', chi).reshape(-1, 3)
+        ids = np.asarray(ids).reshape(-1).astype(np.int64)
+        self.estimates = (float(now), ids, chi)
+        conv = self.monitor.update(float(stamp), ids, chi)
+        self.converged = dict(zip(ids.tolist(), conv.tolist()))
+
+    def set_odom(self, now):
+        """Odometry received at ``now`` (the law uses its own velocity state, see the docs)."""
+        self.t_odom = float(now)
+
+    def stale(self, now):
+        """Names of the inputs that are missing or older than input_timeout."""
+        out = []
+        for name, t in (('normals', self.normals and self.normals[0]),
+                        ('estimates', self.estimates and self.estimates[0]),
+                        ('odom', self.t_odom)):
+            if t is None or now - t > self.input_timeout:
+                out.append(name)
+        return out
+
+    # -- control --------------------------------------------------------------------------
+    def _lines(self):
+        """Return h and chi of the ids present in both the normals and the estimates."""
+        _, ni, h = self.normals
+        _, ei, chi = self.estimates
+        pos = {int(i): j for j, i in enumerate(ei.tolist())}
+        sel = [(j, pos[int(i)]) for j, i in enumerate(ni.tolist()) if int(i) in pos]
+        if not sel:
+            return None, None, []
+        a, b = (np.array(x) for x in zip(*sel))
+        return h[a], chi[b], ni[a]
+
+    def stop(self, state='waiting'):
+        """Zero the command and enter ``state`` (a later step restarts from rest if waiting)."""
+        self.state = state
+        self.u = np.zeros(3)
+        return self.u.copy()
+
+    def step(self, now):
+        """Return the command (vx, vy, wz) at time ``now`` and update the state.
+
+        Returns a dict with ``u``, ``state``, ``reason`` and, while active, ``sigma2``.
+        """
+        now = float(now)
+        dt = 0.0 if self.t_prev is None else max(0.0, now - self.t_prev)
+        self.t_prev = now
+        if self.state in ('converged', 'done'):
+            return {'u': self.stop(self.state), 'state': self.state, 'reason': 'final'}
+        if self.t_motion is not None and now - self.t_motion > self.max_duration:
+            return {'u': self.stop('done'), 'state': 'done', 'reason': 'max_duration'}
+        stale = self.stale(now)
+        if stale:
+            return {'u': self.stop('waiting'), 'state': 'waiting',
+                    'reason': 'stale: ' + ', '.join(stale)}
+        h, chi, ids = self._lines()
+        if h is None:
+            return {'u': self.stop('waiting'), 'state': 'waiting',
+                    'reason': 'no line in both normals and estimates'}
+        if (self.stop_on_convergence and self.state == 'active'
+                and all(self.converged.get(int(i), False) for i in ids)):
+            return {'u': self.stop('converged'), 'state': 'converged', 'reason': 'converged'}
+        if self.state == 'waiting':
+            self.state = 'starting'
+            self.direction = self.law.informative_direction(h)
+            if self.t_motion is None:
+                self.t_motion = now
+        if self.state == 'starting':
+            speed = min(self.start_speed, np.linalg.norm(self.u[:2]) + self.accel_max * dt)
+            self.u = np.array([*(speed * self.direction), 0.0])
+            if speed >= self.start_speed - 1e-12:
+                self.law.reset(self.u[:2])
+                self.u_lin_dot = None
+                self.state = 'active'
+            return {'u': self.u.copy(), 'state': 'starting', 'reason': ''}
+        if dt > 0 and self.u_lin_dot is not None:
+            # integrate the law's velocity state over the period that actually elapsed
+            self.law.advance(self.u_lin_dot, dt)
+        cmd = self.law.command(h, chi)
+        self.u_lin_dot = np.asarray(cmd['u_lin_dot'], float)
+        u = np.asarray(cmd['u'], float)
+        if not np.all(np.isfinite(u)):
+            raise ValueError('control law produced a non-finite command')
+        wz = float(np.clip(u[2], -self.wz_max, self.wz_max))
+        dw = self.wz_accel_max * dt
+        wz = float(np.clip(wz, self.u[2] - dw, self.u[2] + dw))
+        self.u = np.array([u[0], u[1], wz])
+        return {'u': self.u.copy(), 'state': 'active', 'reason': '', 'sigma2': cmd['sigma2']}

@@ -1,0 +1,358 @@
+"""ROS-free estimator: odometry buffer + per-id observer bank, driven by stamped messages.
+
+Used by the ``estimator`` node and by offline replay; it never imports rclpy.
+
+Interpolation scheme
+--------------------
+Odometry twists (base_link, e.g. 50 Hz) are converted on arrival to the camera frame with the
+extrinsic (:meth:`base.Extrinsic.camera_twist`) and then to the paper's convention with
+:func:`dynamics.paper_twist`, and buffered by stamp. On a normals message at stamp t1 whose
+line was last measured at t0, the twist is interpolated linearly in the buffer at t0 and at t1
+(held at the last sample if t1 is past it by at most ``odom_hold``), and
+:meth:`observer.LineObserver.update` integrates eq. (obs_z) over [t0, t1] with h nlerp-ed and
+the twist interpolated linearly between the two ends, in RK4 sub-steps of at most
+``max_substep``. Nothing is held constant over an interval.
+
+Option ``odom_knots`` (core only, off in the node for latency): every odometry sample inside
+[t0, t1] becomes a knot, with h nlerp-ed to it, and the interval is integrated piecewise, so
+the twist is piecewise linear through all the samples instead of linear between the ends
+(about 2x more accurate on a quickly changing motion, about 3x the cost).
+
+Intervals are never integrated across a hole: if t1 - t0 exceeds ``max_gap`` or the odometry
+does not cover [t0, t1] (a hole in the buffer longer than ``max_gap``), the interval is reset:
+the estimate is kept and the next interval starts at t1.
+
+Tracks: a new id starts with h_hat = h and chi_hat = c / initial_depth, c the unit vector
+orthogonal to h nearest to the camera's x axis (y if h is along x); an id unseen for more
+than ``id_timeout`` (stamp time) is dropped.
+"""
+
+import numpy as np
+
+from . import dynamics as dyn
+from .base import Extrinsic
+from .control import eigenvalues
+from .geometry import check_finite
+from .observer import LineObserver
+
+
+def initial_chi(h, initial_depth):
+    """chi_hat guess: unit vector orthogonal to h (nearest to camera x) over initial_depth."""
+    h = np.asarray(h, float).reshape(-1, 3)
+    ref = np.where(np.abs(h[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    c = ref - h * np.sum(ref * h, -1, keepdims=True)
+    return c / np.linalg.norm(c, axis=-1, keepdims=True) / float(initial_depth)
+
+
+#: Odometry beyond these bounds (m/s, rad/s per component) is rejected as implausible: an
+#: absurd but finite twist would make the observer's integration arbitrarily stiff.
+MAX_SPEED = 100.0
+MAX_RATE = 100.0
+
+
+class TwistBuffer:
+    """Camera twists in the paper's convention, by stamp, with linear interpolation."""
+
+    def __init__(self, extrinsic=None, duration=5.0, smoothing=0.0):
+        """Keep ``duration`` s of odometry; ``smoothing``: low-pass time constant (s, 0 = off).
+
+        With smoothing > 0 each new twist is blended with the previous filtered one,
+        x <- x + (1 - exp(-dt / smoothing)) (x_new - x): odometry noise is averaged at the
+        cost of a lag of about ``smoothing`` when the velocity changes.
+        """
+        self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
+        self.duration = float(duration)
+        self.smoothing = float(smoothing)
+        self.t = np.zeros(0)
+        self.nu = np.zeros((0, 3))
+        self.om = np.zeros((0, 3))
+
+    def add(self, t, v_base, w_base):
+        """Add an odometry twist (base_link) at stamp t; ValueError if not newer or non-finite."""
+        t = float(check_finite('odometry stamp', t))
+        v_base = check_finite('odometry linear velocity', v_base).reshape(3)
+        w_base = check_finite('odometry angular velocity', w_base).reshape(3)
+        if np.abs(v_base).max() > MAX_SPEED or np.abs(w_base).max() > MAX_RATE:
+            raise ValueError(f'implausible odometry twist (|v| > {MAX_SPEED:g} m/s or '
+                             f'|w| > {MAX_RATE:g} rad/s)')
+        if len(self.t) and t <= self.t[-1]:
+            raise ValueError(f'odometry stamp {t:.6f} not after the previous one '
+                             f'{self.t[-1]:.6f} (duplicate or out of order): dropped')
+        nu, om = dyn.paper_twist(*self.extrinsic.camera_twist(v_base, w_base))
+        if self.smoothing > 0 and len(self.t) and t - self.t[-1] < 10 * self.smoothing:
+            a = 1.0 - np.exp(-(t - self.t[-1]) / self.smoothing)
+            nu = self.nu[-1] + a * (nu - self.nu[-1])
+            om = self.om[-1] + a * (om - self.om[-1])
+        keep = self.t >= t - self.duration
+        self.t = np.append(self.t[keep], t)
+        self.nu = np.vstack([self.nu[keep], nu])
+        self.om = np.vstack([self.om[keep], om])
+
+    @property
+    def last(self):
+        """Stamp of the newest sample (None if empty)."""
+        return float(self.t[-1]) if len(self.t) else None
+
+    def at(self, t, hold=0.0):
+        """(nu, omega) at stamp t, linearly interpolated; held up to ``hold`` past the end.
+
+        Raises ValueError if t is outside the buffer (before its first sample, or later than
+        the newest one by more than ``hold``).
+        """
+        if not len(self.t) or t < self.t[0] or t > self.t[-1] + hold:
+            raise ValueError(f'no odometry around stamp {t:.6f}')
+        if t >= self.t[-1]:
+            return self.nu[-1].copy(), self.om[-1].copy()
+        i = int(np.searchsorted(self.t, t, side='right'))
+        if i == 0:
+            return self.nu[0].copy(), self.om[0].copy()
+        t0, t1 = self.t[i - 1], self.t[i]
+        s = (t - t0) / (t1 - t0)
+        return ((1 - s) * self.nu[i - 1] + s * self.nu[i],
+                (1 - s) * self.om[i - 1] + s * self.om[i])
+
+    def max_hole(self, t0, t1):
+        """Longest time between consecutive samples that bracket [t0, t1] (inf if uncovered).
+
+        The end past the newest sample counts as a hole up to t1 (the held part).
+        """
+        i0 = int(np.searchsorted(self.t, t0, side='right')) - 1   # last sample <= t0
+        if i0 < 0:
+            return np.inf
+        i1 = int(np.searchsorted(self.t, t1, side='left'))        # first sample >= t1
+        seg = self.t[i0:i1 + 1] if i1 < len(self.t) else np.append(self.t[i0:], t1)
+        return float(np.max(np.diff(seg))) if len(seg) > 1 else 0.0
+
+
+class ConvergenceMonitor:
+    """Per-id convergence test on a stream of chi estimates (no ground truth needed).
+
+    Filters the relative rate of change |chi(t) - chi(t')| / (|chi| (t - t')) with a first-order
+    low-pass of time constant ``tau``; a line is converged when that rate stays below ``rate``
+    (1/s) and it has been tracked for at least ``min_time``.
+    """
+
+    def __init__(self, rate=0.05, tau=0.5, min_time=1.0, forget=1.0):
+        """Thresholds as described in the class docstring; ids unseen ``forget`` s dropped."""
+        self.rate, self.tau, self.min_time = float(rate), float(tau), float(min_time)
+        self.forget = float(forget)
+        self.tracks = {}
+
+    def update(self, t, ids, chi):
+        """Feed chi estimates (N, 3) of ``ids`` at stamp t; return the converged mask (N,)."""
+        out = np.zeros(len(ids), bool)
+        seen = set()
+        for j, (i, c) in enumerate(zip(np.asarray(ids).tolist(), np.asarray(chi, float))):
+            seen.add(i)
+            tr = self.tracks.get(i)
+            if tr is None or t <= tr['t']:
+                self.tracks[i] = {'t0': t, 't': t, 'chi': c, 'r': np.inf}
+                continue
+            dt = t - tr['t']
+            r = np.linalg.norm(c - tr['chi']) / max(np.linalg.norm(c), 1e-12) / dt
+            a = min(1.0, dt / self.tau)
+            tr['r'] = r if not np.isfinite(tr['r']) else (1 - a) * tr['r'] + a * r
+            tr['t'], tr['chi'] = t, c
+            out[j] = tr['r'] < self.rate and t - tr['t0'] >= self.min_time
+        for i in list(self.tracks):      # forget ids unseen for a while
+            if i not in seen and t - self.tracks[i]['t'] > self.forget:
+                del self.tracks[i]
+        return out
+
+
+class Estimator:
+    """Observer bank for tracked lines, fed with stamped odometry and normals."""
+
+    def __init__(self, extrinsic=None, alpha=2000.0, max_substep=0.005, hysteresis=0.1,
+                 initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
+                 buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
+                 alpha_final=0.0, alpha_info=0.5, gain_bucket=np.inf, odom_knots=False):
+        """Create an empty estimator; see the module docstring for the parameters."""
+        self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
+        self.obs = LineObserver(alpha, max_substep, hysteresis)
+        self.alpha0 = self.obs.alpha
+        if not gain_bucket > 1:
+            raise ValueError(f'gain_bucket must be > 1, got {gain_bucket}')
+        self.gain_bucket = float(gain_bucket)
+        self.odom_knots = bool(odom_knots)
+        self.alpha_final = self.alpha_info = None
+        self.twists = TwistBuffer(self.extrinsic, buffer_duration, odom_smoothing)
+        self.monitor = ConvergenceMonitor(convergence_rate)
+        self.set_params(initial_depth=initial_depth, id_timeout=id_timeout, max_gap=max_gap,
+                        odom_hold=odom_hold, alpha_final=alpha_final, alpha_info=alpha_info)
+        self.ids = np.zeros(0, np.int64)       # id of each observer row
+        self.h_last = np.zeros((0, 3))         # last measured h per row
+        self.t_last = np.zeros(0)              # stamp of h_last per row
+        self.info = np.zeros(0)                # excitation received per row, int sigma_1^2 dt
+        self.t_normals = None                  # stamp of the newest normals message
+        self.resets = 0                        # intervals reset (gaps, missing odometry)
+
+    def set_params(self, alpha=None, initial_depth=None, id_timeout=None, max_gap=None,
+                   odom_hold=None, alpha_final=None, alpha_info=None):
+        """Change parameters at run time; ValueError (and no change) if one is out of range.
+
+        Gain schedule: with ``alpha_final`` > 0 the gain of a line decays from ``alpha`` to
+        ``alpha_final`` as exp(-I / alpha_info), I = int sigma_1^2 dt the excitation the line
+        has received (sigma_1^2 = (nu^T h)^2, the smaller eigenvalue of Omega Omega^T): a fast
+        transient, then a long averaging of the odometry noise, and a line that is poorly
+        excited keeps its high gain longer. ``alpha_final`` = 0: constant alpha.
+        """
+        if alpha_final is not None and not (np.isfinite(alpha_final) and alpha_final >= 0):
+            raise ValueError(f'alpha_final must be finite and >= 0, got {alpha_final}')
+        if alpha_info is not None and not (np.isfinite(alpha_info) and alpha_info > 0):
+            raise ValueError(f'alpha_info must be finite and > 0, got {alpha_info}')
+        checks = {'initial_depth': initial_depth, 'id_timeout': id_timeout, 'max_gap': max_gap}
+        for name, v in checks.items():
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {v}')
+        if odom_hold is not None and not (np.isfinite(odom_hold) and odom_hold >= 0):
+            raise ValueError(f'odom_hold must be finite and >= 0, got {odom_hold}')
+        if alpha is not None:
+            self.obs.set_gains(alpha)
+            self.alpha0 = self.obs.alpha
+        for name, v in dict(checks, odom_hold=odom_hold, alpha_final=alpha_final,
+                            alpha_info=alpha_info).items():
+            if v is not None:
+                setattr(self, name, float(v))
+
+    @property
+    def alpha(self):
+        """Return the observer gain; with a schedule, its initial value."""
+        return self.alpha0
+
+    def gain(self, info):
+        """Observer gain for a line that received excitation ``info`` (see set_params)."""
+        if not self.alpha_final:
+            return self.alpha0
+        return float(self.alpha_final + (self.alpha0 - self.alpha_final) * np.exp(
+            -max(info, 0.0) / self.alpha_info))
+
+    def add_odom(self, t, v_base, w_base):
+        """Buffer an odometry twist given in base_link; ValueError if rejected."""
+        self.twists.add(t, v_base, w_base)
+
+    def _update_rows(self, rows, h1, t0, t1, alpha):
+        """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
+        if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
+            return False
+        try:
+            tw0 = self.twists.at(t0, self.odom_hold)
+            tw1 = self.twists.at(t1, self.odom_hold)
+        except ValueError:
+            return False
+        h0 = self.h_last[rows]
+        h1 = np.where(np.sum(h0 * h1, -1, keepdims=True) < 0, -h1, h1)   # same plane, same sign
+        # knots: the interval's ends and, with odom_knots, every odometry sample inside it
+        knots = [(t0, h0, tw0)]
+        if self.odom_knots:
+            tb = self.twists.t
+            for tk in tb[(tb > t0) & (tb < t1)].tolist():
+                s = (tk - t0) / (t1 - t0)
+                hk = (1 - s) * h0 + s * h1
+                hk = hk / np.linalg.norm(hk, axis=-1, keepdims=True)
+                knots.append((tk, hk, self.twists.at(tk)))
+        knots.append((t1, h1, tw1))
+        if len(rows) == self.obs.n_lines:
+            obs = self.obs
+            obs.set_gains(alpha)
+        else:
+            obs = LineObserver(alpha, self.obs.max_substep, self.obs.hysteresis,
+                               self.obs.h_min, self.obs.chi_max)
+            obs.h_hat, obs.chi_ab = self.obs.h_hat[rows], self.obs.chi_ab[rows]
+            obs.k, obs.failed = self.obs.k[rows], self.obs.failed[rows]
+        for (ta, ha, twa), (tb_, hb, twb) in zip(knots[:-1], knots[1:]):
+            obs.update(ha, hb, twa, twb, tb_ - ta)
+        if obs is not self.obs:
+            self.obs.h_hat[rows], self.obs.chi_ab[rows] = obs.h_hat, obs.chi_ab
+            self.obs.k[rows], self.obs.failed[rows] = obs.k, obs.failed
+        return True
+
+    def add_normals(self, t, ids, h):
+        """Process a normals message (stamp t, ids (N,), unit h (N, 3) in the camera frame).
+
+        Returns a dict with the estimates of the lines of this message, in its order:
+        ``ids``, ``d``, ``l``, ``h``, ``chi`` (N, 3), ``innovation`` |h - h_hat| (N,),
+        ``sigma2`` (N, 2) eigenvalues of Omega Omega^T at the interpolated twist, ``new``
+        (N,) bool (state started here), ``reset`` (N,) bool (interval not integrated),
+        ``converged`` (N,) bool, ``failed`` (N,) bool (observer kept its previous state),
+        ``gain`` (N,) the line's current alpha. Raises ValueError (state unchanged) for a
+        stamp that is not newer than the previous message, and for non-finite, non-unit or
+        duplicate input.
+        """
+        t = float(check_finite('normals stamp', t))
+        ids = np.asarray(ids).reshape(-1)
+        if ids.dtype.kind not in 'iu':
+            raise ValueError('ids must be integers')
+        ids = ids.astype(np.int64)
+        h = check_finite('normals', h).reshape(-1, 3)
+        if len(h) != len(ids):
+            raise ValueError(f'{len(ids)} ids but {len(h)} normals')
+        if len(np.unique(ids)) != len(ids):
+            raise ValueError('duplicate ids in one normals message')
+        nrm = np.linalg.norm(h, axis=-1)
+        if np.any(np.abs(nrm - 1) > 1e-3):
+            raise ValueError('normals must be unit vectors (|h| = 1 within 1e-3)')
+        h = h / nrm[:, None]
+        if self.t_normals is not None and t <= self.t_normals:
+            raise ValueError(f'normals stamp {t:.6f} not after the previous one '
+                             f'{self.t_normals:.6f} (duplicate or out of order): dropped')
+        self.t_normals = t
+        # drop tracks unseen for too long
+        keep = t - self.t_last <= self.id_timeout
+        if not np.all(keep):
+            self._keep(keep)
+        row_of = {int(i): r for r, i in enumerate(self.ids.tolist())}
+        rows = np.array([row_of.get(int(i), -1) for i in ids], np.int64)
+        known = rows >= 0
+        reset = np.zeros(len(ids), bool)
+        gains_used = np.full(len(ids), self.alpha0)     # a new line starts at alpha
+        # integrate the known lines, grouped by the stamp of their previous measurement and
+        # their start (same gain)
+        r0 = np.maximum(rows, 0)
+        # lines whose gains are within a factor gain_bucket of each other share one update,
+        # with the largest of their gains (default: all lines of a message together, at the
+        # gain of the least excited one -- one observer update per message)
+        gains = np.array([self.gain(i) for i in self.info])
+        bucket = (np.zeros(len(gains)) if not np.isfinite(self.gain_bucket)
+                  else np.floor(np.log(gains) / np.log(self.gain_bucket)))
+        for t0, b in {(self.t_last[r], bucket[r]) for r in rows[known].tolist()}:
+            sel = np.flatnonzero(known & (self.t_last[r0] == t0) & (bucket[r0] == b))
+            try:
+                ok = self._update_rows(rows[sel], h[sel], t0, t, gains[rows[sel]].max())
+            except ValueError:
+                ok = False
+            reset[sel] = not ok
+            gains_used[sel] = gains[rows[sel]].max()
+            self.resets += int(not ok)
+        dt_known = t - self.t_last[rows[known]]
+        if np.any(known):
+            self.h_last[rows[known]] = h[known]
+            self.t_last[rows[known]] = t
+        new = ~known
+        if np.any(new):
+            self.obs.add(h[new], initial_chi(h[new], self.initial_depth))
+            self.ids = np.concatenate([self.ids, ids[new]])
+            self.h_last = np.vstack([self.h_last, h[new]])
+            self.t_last = np.concatenate([self.t_last, np.full(int(new.sum()), t)])
+            self.info = np.concatenate([self.info, np.zeros(int(new.sum()))])
+            rows[new] = np.arange(len(self.ids) - int(new.sum()), len(self.ids))
+        d, l, h_hat = self.obs.estimate()
+        chi = self.obs.chi()
+        try:
+            nu, _ = self.twists.at(t, self.odom_hold)
+        except ValueError:
+            nu = np.zeros(3)
+        sig = eigenvalues(nu[None, :], h_hat[rows], self.obs.k[rows])
+        integrated = known & ~reset
+        self.info[rows[integrated]] += sig[integrated, 0] * dt_known[integrated[known]]
+        conv = self.monitor.update(t, ids, chi[rows])
+        return {'ids': ids.astype(np.uint32), 'd': d[rows], 'l': l[rows], 'h': h_hat[rows],
+                'chi': chi[rows], 'innovation': np.linalg.norm(h - h_hat[rows], axis=-1),
+                'sigma2': sig, 'new': new, 'reset': reset, 'converged': conv,
+                'failed': self.obs.failed[rows].copy(),
+                'gain': gains_used}
+
+    def _keep(self, keep):
+        self.obs.remove(keep)
+        self.ids, self.h_last, self.t_last = self.ids[keep], self.h_last[keep], self.t_last[keep]
+        self.info = self.info[keep]

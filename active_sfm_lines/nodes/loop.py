@@ -1,0 +1,164 @@
+"""The simulated closed loop in one process: sim_base, estimator, controller and a recorder.
+
+The nodes talk over DDS exactly as separate processes would (one executor, one context);
+the recorder subscribes to what an evaluation needs and matches estimates with the ground
+truth by stamp (the estimator copies the normals' stamp, sim_base publishes the truth with
+the same stamp). Used by ``active-sfm-lines demo`` and the closed-loop tests.
+"""
+
+from dataclasses import dataclass, field
+import os
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import PointCloud2
+
+from .common import OUT_QOS, SENSOR_QOS
+from .controller import ControllerNode
+from .estimator import EstimatorNode
+from .sim_base import SimBaseNode
+from .. import msgs
+from ..geometry import line_error
+
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__)))), 'config')
+
+
+def config_file(node):
+    """Path of config/<node>.yaml (source checkout, else the installed share directory)."""
+    path = os.path.join(CONFIG_DIR, node + '.yaml')
+    if os.path.exists(path):
+        return path
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return os.path.join(get_package_share_directory('active_sfm_lines'), 'config',
+                            node + '.yaml')
+    except Exception:  # noqa: B902
+        return path
+
+
+@dataclass
+class Record:
+    """What the recorder saw; times are stamps relative to the first ground truth."""
+
+    truth: dict = field(default_factory=dict)      # stamp -> (ids, d, l, h)
+    est: dict = field(default_factory=dict)        # stamp -> (ids, d, l, h)
+    cmd: list = field(default_factory=list)        # (receive time, vx, vy, wz)
+    odom: list = field(default_factory=list)       # (stamp, x, y, yaw, vx, vy, wz)
+    sigma2: list = field(default_factory=list)     # (stamp, s1, s2) from the controller
+    states: list = field(default_factory=list)     # (receive time, state)
+
+    def errors(self):
+        """Per-id error series: {id: (t (T,), err (T,))}, t relative to the first truth."""
+        stamps = sorted(set(self.truth) & set(self.est))
+        t0 = min(self.truth) if self.truth else 0.0
+        out = {}
+        for s in stamps:
+            ti, td, tl, th = self.truth[s]
+            ei, ed, el, eh = self.est[s]
+            pos = {int(i): j for j, i in enumerate(ti.tolist())}
+            for j, i in enumerate(ei.tolist()):
+                if int(i) in pos:
+                    k = pos[int(i)]
+                    e = float(line_error(td[k], tl[k], th[k], ed[j], el[j], eh[j]))
+                    out.setdefault(int(i), ([], []))
+                    out[int(i)][0].append(s - t0)
+                    out[int(i)][1].append(e)
+        return {i: (np.array(t), np.array(e)) for i, (t, e) in out.items()}
+
+
+class Recorder(Node):
+    """Subscribes ground_truth/lines, lines/estimates, cmd_vel, odom and the status."""
+
+    def __init__(self, **kwargs):
+        """Create the recorder node."""
+        super().__init__('recorder', **kwargs)
+        self.rec = Record()
+        self.create_subscription(PointCloud2, 'ground_truth/lines', self._truth, OUT_QOS)
+        self.create_subscription(PointCloud2, 'lines/estimates', self._est, OUT_QOS)
+        self.create_subscription(Twist, 'cmd_vel', self._cmd, SENSOR_QOS)
+        self.create_subscription(Odometry, 'odom', self._odom, SENSOR_QOS)
+        self.create_subscription(DiagnosticArray, 'active_sfm/status', self._status, OUT_QOS)
+
+    def _now(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _truth(self, m):
+        ids, d, h, l = msgs.cloud_to_estimates(m)
+        self.rec.truth[msgs.stamp_to_sec(m.header.stamp)] = (ids, d, l, h)
+
+    def _est(self, m):
+        ids, d, h, l = msgs.cloud_to_estimates(m)
+        self.rec.est[msgs.stamp_to_sec(m.header.stamp)] = (ids, d, l, h)
+
+    def _cmd(self, m):
+        self.rec.cmd.append((self._now(), m.linear.x, m.linear.y, m.angular.z))
+
+    def _odom(self, m):
+        p, o, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+        yaw = 2 * np.arctan2(o.z, o.w)
+        self.rec.odom.append((msgs.stamp_to_sec(m.header.stamp), p.x, p.y, yaw,
+                              tw.linear.x, tw.linear.y, tw.angular.z))
+
+    def _status(self, m):
+        if not m.status or m.status[0].name != 'controller':
+            return
+        vals = {kv.key: kv.value for kv in m.status[0].values}
+        self.rec.states.append((self._now(), vals.get('state', '')))
+        if 'sigma2' in vals:
+            s = [float(x) for x in vals['sigma2'].strip('[]').split(',')]
+            self.rec.sigma2.append((msgs.stamp_to_sec(m.header.stamp), *s))
+
+
+def _overrides(d):
+    return [Parameter(k, value=v) for k, v in (d or {}).items()]
+
+
+def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_config=True,
+             extra_nodes=(), on_spin=None):
+    """Run the closed loop for ``duration`` seconds of wall time; return the Record.
+
+    ``sim``, ``estimator``, ``controller``: parameter overrides (dicts) on top of the YAML
+    files in config/ (unless ``use_config`` is false). ``extra_nodes``: callables
+    ``f(context) -> Node`` added to the executor. ``on_spin(t, nodes)`` is called after
+    every spin_once with the elapsed time.
+    """
+    ctx = rclpy.Context()
+    args = ['--ros-args']
+    if use_config:
+        for n in ('sim_base', 'estimator', 'controller'):
+            args += ['--params-file', config_file(n)]
+    rclpy.init(args=args, context=ctx)
+    nodes = []
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        rec = Recorder(context=ctx)
+        nodes = [rec,
+                 SimBaseNode(context=ctx, parameter_overrides=_overrides(sim)),
+                 EstimatorNode(context=ctx, parameter_overrides=_overrides(estimator)),
+                 ControllerNode(context=ctx, parameter_overrides=_overrides(controller))]
+        nodes += [f(ctx) for f in extra_nodes]
+        for n in nodes:
+            executor.add_node(n)
+        t_start = time.monotonic()
+        while time.monotonic() - t_start < duration:
+            executor.spin_once(timeout_sec=0.01)
+            if on_spin is not None:
+                on_spin(time.monotonic() - t_start, nodes)
+        nodes[3].on_shutdown()
+        return rec.rec
+    finally:
+        executor.shutdown()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+__all__ = ['run_loop', 'Record', 'Recorder', 'config_file']

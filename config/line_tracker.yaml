@@ -1,0 +1,3 @@
+line_tracker:
+  ros__parameters:
+    camera_frame: camera_optical_frame

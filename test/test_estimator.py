@@ -1,0 +1,180 @@
+"""ROS-free estimator core: odometry buffer, interpolation, track management, rejection."""
+
+import numpy as np
+import pytest
+
+from active_sfm_lines.base import Extrinsic
+from active_sfm_lines.dynamics import paper_twist
+from active_sfm_lines.estimator import ConvergenceMonitor, Estimator, initial_chi, TwistBuffer
+from active_sfm_lines.geometry import line_error
+from active_sfm_lines.observer import LineObserver
+from active_sfm_lines.sim_world import SimWorld
+
+
+def test_initial_chi_orthogonal_with_depth():
+    h = np.array([[1.0, 0, 0], [0, 0.6, 0.8], [0.6, 0, 0.8]])
+    chi = initial_chi(h, 2.0)
+    assert np.allclose(np.sum(chi * h, -1), 0)
+    assert np.allclose(np.linalg.norm(chi, axis=-1), 0.5)
+
+
+def test_twist_buffer_converts_and_interpolates():
+    ext = Extrinsic()
+    b = TwistBuffer(ext)
+    b.add(0.0, [0.1, 0.0, 0.0], [0, 0, 0.2])
+    b.add(1.0, [0.3, 0.0, 0.0], [0, 0, 0.4])
+    nu, om = b.at(0.25)
+    ref = paper_twist(*ext.camera_twist([0.15, 0, 0], [0, 0, 0.25]))
+    assert np.allclose(nu, ref[0]) and np.allclose(om, ref[1])
+    assert np.allclose(b.at(1.04, hold=0.05)[0], paper_twist(
+        *ext.camera_twist([0.3, 0, 0], [0, 0, 0.4]))[0])
+    with pytest.raises(ValueError):
+        b.at(1.2, hold=0.05)
+    with pytest.raises(ValueError):
+        b.at(-0.1)
+    with pytest.raises(ValueError, match='duplicate or out of order'):
+        b.add(1.0, [0, 0, 0], [0, 0, 0])
+    with pytest.raises(ValueError):
+        b.add(2.0, [np.nan, 0, 0], [0, 0, 0])
+    with pytest.raises(ValueError, match='implausible'):
+        b.add(2.0, [1e10, 0, 0], [0, 0, 0])
+    assert b.max_hole(0.0, 1.0) == pytest.approx(1.0)
+
+
+def _feed(est, world, t_end, odom_dt=0.02, normals_dt=1 / 30, cmd=(0.3, 0.1, 0.2), start=0.0):
+    world.set_command(cmd)
+    ev = sorted([(start + k * odom_dt, 0) for k in range(int((t_end - start) / odom_dt) + 1)]
+                + [(start + k * normals_dt, 1)
+                   for k in range(int((t_end - start) / normals_dt) + 1)])
+    out = None
+    for t, kind in ev:
+        world.advance(t)
+        if kind == 0:
+            est.add_odom(t, *world.odom_twist())
+        else:
+            out = est.add_normals(t, *world.normals())
+    return out
+
+
+def test_converges_on_passive_motion_without_noise():
+    w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0, lag=0.0)
+    e = Estimator(alpha=2000.0)
+    r = _feed(e, w, 4.0)
+    ids, d, l, h = w.true_lines()
+    assert np.array_equal(r['ids'], ids)
+    err = line_error(d, l, h, r['d'], r['l'], r['h'])
+    assert np.all(err < 2e-3), err
+    assert not np.any(r['reset']) and e.resets == 0
+
+
+def test_interpolation_beats_holding():
+    """Interpolating twist and h inside each interval vs holding the latest odometry sample."""
+    w = SimWorld(n_lines=1, odom_noise=0.0, normal_noise=0.0, lag=0.3)
+    ext = w.extrinsic
+    e = Estimator(alpha=2000.0)
+    e_knots = Estimator(alpha=2000.0, odom_knots=True)   # every odometry sample a knot
+    held = LineObserver(2000.0)
+    ev = sorted([(k / 50, 0) for k in range(201)] + [(k / 30, 1) for k in range(121)])
+    last_odom = prev = None
+    for t, kind in ev:
+        if kind == 0 and round(t * 50) % 25 == 0:     # a velocity that keeps changing
+            w.set_command([0.1 * np.sin(3 * t), 0.3 * np.cos(2 * t), 0.3 * np.sin(t)])
+        w.advance(t)
+        if kind == 0:
+            v, om = w.odom_twist()
+            e.add_odom(t, v, om)
+            e_knots.add_odom(t, v, om)
+            last_odom = paper_twist(*ext.camera_twist(v, om))
+        else:
+            ids, h = w.normals()
+            out = e.add_normals(t, ids, h)
+            out_k = e_knots.add_normals(t, ids, h)
+            if prev is None:
+                held.reset(h, out['chi'])
+            else:
+                held.update(prev[1], h, prev[2], prev[2], t - prev[0])
+            prev = (t, h, last_odom)
+    _, d, l, h = w.true_lines()
+    err_interp = line_error(d, l, h, out['d'], out['l'], out['h'])[0]
+    err_held = line_error(d, l, h, *held.estimate())[0]
+    err_knots = line_error(d, l, h, out_k['d'], out_k['l'], out_k['h'])[0]
+    print(f'interpolated {err_interp:.2g}, with odometry knots {err_knots:.2g}, '
+          f'held {err_held:.2g}')
+    assert err_interp < err_held / 5, (err_interp, err_held)
+    assert err_knots < err_interp / 1.5, (err_knots, err_interp)
+
+
+def test_new_id_drop_timeout_and_gap_reset():
+    w = SimWorld(n_lines=2, odom_noise=0.0, normal_noise=0.0)
+    e = Estimator(alpha=100.0, id_timeout=0.5, max_gap=0.2, initial_depth=2.0)
+    for k in range(11):
+        e.add_odom(k * 0.02, [0, 0.2, 0], [0, 0, 0])
+    ids, h = w.normals()
+    r = e.add_normals(0.0, ids, h)
+    assert r['new'].all() and np.allclose(r['l'], 2.0)
+    assert np.allclose(r['h'], h)
+    # only id 0 at 0.1: id 1 is kept but not updated
+    r = e.add_normals(0.1, ids[:1], h[:1])
+    assert list(r['ids']) == [0] and not r['new'].any() and not r['reset'].any()
+    assert list(e.ids) == [0, 1]
+    # id 1 comes back at 0.2 (its interval [0, 0.2] is integrated on its own)
+    r = e.add_normals(0.2, ids, h)
+    assert not r['new'].any() and not r['reset'].any()
+    # 0.4 s later: gap > max_gap, the interval restarts, estimates kept
+    before = r['l'].copy()
+    for k in range(11, 31):
+        e.add_odom(k * 0.02, [0, 0.2, 0], [0, 0, 0])
+    r = e.add_normals(0.6, ids, h)
+    assert r['reset'].all() and np.allclose(r['l'], before)
+    # id 1 unseen for > id_timeout: dropped, and a new id 7 starts
+    for t in (0.8, 1.0, 1.2):
+        r = e.add_normals(t, ids[:1], h[:1])
+    r = e.add_normals(1.3, [0, 7], h)
+    assert list(e.ids) == [0, 7] and list(r['new']) == [False, True]
+
+
+def test_rejects_bad_input_without_changing_state():
+    e = Estimator()
+    e.add_odom(0.0, [0, 0, 0], [0, 0, 0])
+    h = np.array([[0.0, 0.6, 0.8]])
+    e.add_normals(0.0, [1], h)
+    state = (e.obs.h_hat.copy(), e.obs.chi_ab.copy(), e.t_normals)
+    bad = [(0.0, [1], h), (-1.0, [1], h), (0.1, [1], [[np.nan, 0, 1]]),
+           (0.1, [1], [[0.0, 0.0, 0.0]]), (0.1, [1, 1], np.vstack([h, h])),
+           (0.1, [1], [[0.0, 0.0, 2.0]]), (np.inf, [1], h), (0.1, [1.5], h)]
+    for args in bad:
+        with pytest.raises(ValueError):
+            e.add_normals(*args)
+    assert np.array_equal(state[0], e.obs.h_hat) and np.array_equal(state[1], e.obs.chi_ab)
+    assert state[2] == e.t_normals
+    with pytest.raises(ValueError):
+        e.add_odom(0.0, [0, 0, 0], [0, 0, 0])
+    with pytest.raises(ValueError):
+        e.set_params(alpha=-1.0)
+    with pytest.raises(ValueError):
+        e.set_params(initial_depth=0.0)
+    e.set_params(alpha=10.0)
+    assert e.alpha == 10.0
+
+
+def test_gain_schedule_follows_excitation():
+    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5)
+    assert e.gain(0.0) == pytest.approx(100.0)
+    assert e.gain(0.5) == pytest.approx(5 + 95 / np.e)
+    assert Estimator(alpha=100.0).gain(50.0) == 100.0
+    w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0)
+    r = _feed(e, w, 2.0)
+    # each line received int (nu^T h)^2 dt of excitation: the gains differ and decrease
+    assert np.all(e.info > 0) and len(set(e.info.tolist())) == 3
+    assert np.all(r['gain'] < 100.0) and np.all(r['gain'] > 5.0)
+    with pytest.raises(ValueError):
+        e.set_params(alpha_info=0.0)
+
+
+def test_convergence_monitor():
+    m = ConvergenceMonitor(rate=0.05, tau=0.2, min_time=0.5)
+    chi = np.array([[0.5, 0.0, 0.0]])
+    out = [m.update(k * 0.05, [3], chi * (1 + 0.5 * np.exp(-k / 3)))[0] for k in range(60)]
+    assert not out[0] and out[-1]
+    assert not m.update(3.0, [4], chi)[0] and 3 in m.tracks      # kept for a while
+    assert not m.update(10.0, [5], chi)[0] and 3 not in m.tracks

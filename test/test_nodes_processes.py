@@ -1,0 +1,195 @@
+"""The nodes as separate OS processes through their console scripts and config/*.yaml.
+
+Checks that cmd_vel, odom, normals and estimates flow and the error falls; changes alpha at
+run time through the parameter service (what ``ros2 param set`` does) and sees it applied;
+an out-of-range value is refused; SIGINT and SIGTERM shut the nodes down cleanly and the
+controller's last command is zero.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import PointCloud2
+
+from active_sfm_lines import msgs
+from active_sfm_lines.geometry import line_error
+from active_sfm_lines.nodes.common import OUT_QOS, SENSOR_QOS
+from active_sfm_lines.nodes.loop import config_file
+
+NODES = ('sim_base', 'estimator', 'controller')
+#: one line; the base starts moving 3 s after the first command, so that the probe has
+#: discovered every publisher before the error starts to fall (DDS discovery between
+#: processes can take a second or two)
+SIM_ARGS = ['-p', 'n_lines:=1', '-p', 'start_delay:=3.0']
+
+
+def _script(name):
+    path = os.path.join(os.path.dirname(sys.executable), name)
+    return path if os.path.exists(path) else shutil.which(name)
+
+
+@pytest.fixture
+def processes(tmp_path):
+    missing = [n for n in NODES if _script(n) is None]
+    if missing:
+        pytest.skip(f'console scripts not installed: {missing} (pip install -e .)')
+    procs = {}
+
+    def start(n):
+        log = tmp_path / f'{n}.log'
+        fh = open(log, 'w')
+        procs[n] = subprocess.Popen(
+            [_script(n), '--ros-args', '--params-file', config_file(n), '-p',
+             'use_sim_time:=false'] + (SIM_ARGS if n == 'sim_base' else []),
+            env=dict(os.environ), stdout=fh, stderr=subprocess.STDOUT)
+        procs[n].log, procs[n].fh = log, fh
+    procs['start'] = start
+    yield procs
+    procs.pop('start')
+    for p in procs.values():
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+        p.fh.close()
+
+
+class Probe(Node):
+
+    def __init__(self, context):
+        super().__init__('probe', context=context)
+        self.n = {'cmd_vel': 0, 'odom': 0, 'normals': 0, 'estimates': 0}
+        self.cmd = []
+        self.truth, self.est = {}, {}
+        self.status = []
+        self.create_subscription(Twist, 'cmd_vel', self._cmd, SENSOR_QOS)
+        self.create_subscription(Odometry, 'odom', lambda m: self._count('odom'), SENSOR_QOS)
+        self.create_subscription(PointCloud2, 'lines/normals', lambda m: self._count('normals'),
+                                 SENSOR_QOS)
+        self.create_subscription(PointCloud2, 'lines/estimates', self._est, OUT_QOS)
+        self.create_subscription(PointCloud2, 'ground_truth/lines', self._truth, OUT_QOS)
+        self.create_subscription(DiagnosticArray, 'active_sfm/status', self._status, OUT_QOS)
+
+    def _count(self, k):
+        self.n[k] += 1
+
+    def _cmd(self, m):
+        self._count('cmd_vel')
+        self.cmd.append((m.linear.x, m.linear.y, m.angular.z))
+
+    def _est(self, m):
+        self._count('estimates')
+        self.est[msgs.stamp_to_sec(m.header.stamp)] = msgs.cloud_to_estimates(m)
+
+    def _truth(self, m):
+        self.truth[msgs.stamp_to_sec(m.header.stamp)] = msgs.cloud_to_estimates(m)
+
+    def _status(self, m):
+        if m.status and m.status[0].name == 'estimator':
+            self.status.append({kv.key: kv.value for kv in m.status[0].values})
+
+    def errors(self):
+        out = []
+        for s in sorted(set(self.truth) & set(self.est)):
+            _, d, h, l = self.truth[s]
+            _, de, he, le = self.est[s]
+            out.append((s, float(line_error(d[0], l[0], h[0], de[0], le[0], he[0]))))
+        return np.array(out)
+
+
+def _spin(ex, seconds, until=None):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ex.spin_once(timeout_sec=0.02)
+        if until is not None and until():
+            return True
+    return False
+
+
+def _set(ex, client, name, value):
+    p = ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                     double_value=float(value)))
+    fut = client.set_parameters([p])
+    _spin(ex, 10.0, fut.done)
+    assert fut.done(), f'no answer from set_parameters({name})'
+    return fut.result().results[0]
+
+
+def test_separate_processes_flow_param_change_and_shutdown(processes):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    probe = Probe(ctx)
+    ex.add_node(probe)
+    try:
+        # estimator and controller first; sim_base once the probe sees them, so that the
+        # probe records the estimates from the very first normals on
+        processes['start']('estimator')
+        processes['start']('controller')
+        client = AsyncParameterClient(probe, 'estimator')
+        assert _spin(ex, 30.0, lambda: client.services_are_ready()), 'estimator not up'
+        assert _spin(ex, 30.0, lambda: probe.count_publishers('lines/estimates') > 0
+                     and probe.count_publishers('cmd_vel') > 0)
+        _spin(ex, 0.5)
+        processes['start']('sim_base')
+        assert _spin(ex, 30.0, lambda: all(v > 20 for v in probe.n.values())
+                     and len(probe.truth) > 20), probe.n
+        _spin(ex, 8.0)
+        err = probe.errors()
+        assert len(err) > 100
+        first, last = err[:15, 1].mean(), err[-15:, 1].mean()
+        print(f'processes: counts {probe.n}, error first 0.5 s {first:.3g}, '
+              f'last 0.5 s {last:.3g}')
+        assert last < 0.1 * first and last < 0.05
+        # runtime change of alpha: applied ...
+        r = _set(ex, client, 'alpha', 500.0)
+        assert r.successful, r.reason
+        n0 = len(probe.status)
+        assert _spin(ex, 5.0, lambda: len(probe.status) > n0 + 3)
+        assert float(probe.status[-1]['alpha']) == pytest.approx(500.0)
+        got = client.get_parameters(['alpha'])
+        _spin(ex, 5.0, got.done)
+        assert got.result().values[0].double_value == 500.0
+        # ... and an out-of-range value refused with a reason, nothing changed
+        r = _set(ex, client, 'alpha', -3.0)
+        assert not r.successful and r.reason
+        n0 = len(probe.status)
+        _spin(ex, 5.0, lambda: len(probe.status) > n0 + 3)
+        assert float(probe.status[-1]['alpha']) == pytest.approx(500.0)
+        ctl = AsyncParameterClient(probe, 'controller')
+        assert _spin(ex, 10.0, lambda: ctl.services_are_ready())
+        r = _set(ex, ctl, 'speed_max', 100.0)
+        assert not r.successful and r.reason
+        r = _set(ex, ctl, 'k1', 2.0)
+        assert r.successful
+        # clean shutdown: SIGINT for the controller (last command zero), SIGTERM for the rest
+        n_cmd = len(probe.cmd)
+        processes['controller'].send_signal(signal.SIGINT)
+        assert processes['controller'].wait(10) == 0
+        _spin(ex, 1.0)
+        assert len(probe.cmd) > n_cmd and probe.cmd[-1] == (0.0, 0.0, 0.0)
+        for n in ('sim_base', 'estimator'):
+            processes[n].send_signal(signal.SIGTERM)
+            assert processes[n].wait(10) == 0
+        for n, p in processes.items():
+            if n == 'start':
+                continue
+            out = p.log.read_text()
+            assert 'Traceback' not in out, f'{n}:\n{out}'
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        rclpy.try_shutdown(context=ctx)
