@@ -7,7 +7,6 @@ the same stamp). Used by ``active-sfm-lines demo`` and the closed-loop tests.
 """
 
 from dataclasses import dataclass, field
-import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -26,22 +25,7 @@ from .estimator import EstimatorNode
 from .sim_base import SimBaseNode
 from .. import msgs
 from ..geometry import line_error
-
-CONFIG_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
-    os.path.abspath(__file__)))), 'config')
-
-
-def config_file(node):
-    """Path of config/<node>.yaml (source checkout, else the installed share directory)."""
-    path = os.path.join(CONFIG_DIR, node + '.yaml')
-    if os.path.exists(path):
-        return path
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return os.path.join(get_package_share_directory('active_sfm_lines'), 'config',
-                            node + '.yaml')
-    except Exception:  # noqa: B902
-        return path
+from ..paths import config_file
 
 
 @dataclass
