@@ -233,6 +233,8 @@ class Estimator:
 
     def _update_rows(self, rows, h1, t0, t1, alpha):
         """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
+        order = np.argsort(rows)        # the observer works in the bank's row order
+        rows, h1 = rows[order], h1[order]
         if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
             return False
         try:

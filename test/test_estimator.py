@@ -178,3 +178,29 @@ def test_convergence_monitor():
     assert not out[0] and out[-1]
     assert not m.update(3.0, [4], chi)[0] and 3 in m.tracks      # kept for a while
     assert not m.update(10.0, [5], chi)[0] and 3 not in m.tracks
+
+
+def test_message_order_differs_from_bank_order():
+    """Ids listed in another order than the bank stores them give the same estimates."""
+    results = []
+    for flip in (False, True):
+        w = SimWorld(n_lines=2, odom_noise=0.0, normal_noise=0.0, lag=0.0)
+        w.set_command([0.1, 0.2, 0.05])
+        e = Estimator(alpha=2000.0)
+        out = None
+        for i in range(1, 151):
+            t = i * 0.02
+            w.advance(t)
+            e.add_odom(t, *w.odom_twist())
+            if i % 2:
+                continue
+            ids, h = w.normals()
+            if i == 2:                      # the bank starts with id 1 only: order [1, 0]
+                ids, h = ids[1:], h[1:]
+            elif flip:
+                ids, h = ids[::-1], h[::-1]
+            out = e.add_normals(t, ids, h)
+        order = np.argsort(out['ids'])
+        results.append(out['l'][order])
+    assert np.all(np.isfinite(results[0]))
+    assert np.allclose(results[0], results[1], rtol=1e-12)
