@@ -1,0 +1,179 @@
+"""The ``replay``, ``play`` and ``record`` subcommands of ``active-sfm-lines``.
+
+Wired into cli.py with::
+
+    from . import bag_cli
+    bag_cli.register(sub)
+
+Each subcommand accepts ``--json PATH``. Errors in the input (missing topic, unreadable
+bag, existing output, bad option) are printed as one line and exit with status 2 (cli.main
+turns the ValueError into that); Ctrl-C ends ``replay`` with status 130 and no output left
+behind, and ends ``record``/``play`` normally (the bag is finished).
+"""
+
+import json
+import os
+import sys
+
+__all__ = ['register', 'cmd_replay', 'cmd_play', 'cmd_record']
+
+
+def _write_json(path, obj):
+    if path:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, 'w') as f:
+            json.dump(obj, f, indent=2)
+
+
+def _remaps(items):
+    out = {}
+    for item in items or ():
+        src, sep, dst = item.partition(':=')
+        if not sep or not src or not dst:
+            raise ValueError(f"bad --remap {item!r}: expected FROM:=TO, e.g. /robot/odom:=odom")
+        out[src] = dst
+    return out
+
+
+def cmd_replay(a):
+    """Offline replay of a bag through the estimator (no DDS)."""
+    from .replay import replay
+    progress = sys.stderr.isatty() if a.progress is None else a.progress
+    out = a.output or os.path.join('out', 'replay', os.path.basename(
+        os.path.normpath(a.bag)) or 'bag')
+    topics = {}
+    for role in ('odom', 'normals', 'image', 'camera_info', 'truth'):
+        v = getattr(a, f'{role}_topic')
+        if v:
+            topics[role] = v
+    try:
+        s = replay(a.bag, out, params_file=a.params_file, overwrite=a.overwrite,
+                   remap=_remaps(a.remap), topics=topics, input_kind=a.input,
+                   tracker_params_file=a.tracker_params_file,
+                   tracker_overrides=({'n_lines': a.tracker_lines} if a.tracker_lines else None),
+                   figures=not a.no_figures,
+                   storage=a.storage, progress=progress)
+    except KeyboardInterrupt:
+        print('\nactive-sfm-lines replay: interrupted; no output written', file=sys.stderr)
+        return 130
+    print(s.pop('table'))
+    for ln in s['lines']:
+        c = ln['convergence_time']
+        if ln['error'] is not None:
+            print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
+                  f"{'not converged' if c is None else f'{c:.3f} s'}")
+    dropped = {k: v for k, v in s['dropped'].items() if v}
+    if dropped:
+        print(f'dropped: {dropped} ({s["drop_reasons"]})', file=sys.stderr)
+    print(f"replayed {s['bag_duration']:.2f} s of bag in {s['replay_wall_time']:.2f} s "
+          f"({s['speed']:.0f}x real time); output: {s['output']}")
+    _write_json(a.json, s)
+    return 0
+
+
+def cmd_play(a):
+    """Publish a bag into the ROS graph with its timing and /clock."""
+    from .play import play
+    if a.topics and a.exclude:
+        raise ValueError('--topics and --exclude are exclusive')
+    counts, wall, interrupted = play(
+        a.bag, topics=a.topics or None, exclude=a.exclude or (), remap=_remaps(a.remap),
+        rate=a.rate, clock=not a.no_clock, clock_rate=a.clock_rate, delay=a.delay)
+    print(f"published {sum(counts.values())} messages in {wall:.2f} s"
+          f"{' (interrupted)' if interrupted else ''}: "
+          + ', '.join(f'{k} {v}' for k, v in counts.items()))
+    _write_json(a.json, {'bag': os.path.abspath(a.bag), 'messages': counts, 'wall_time': wall,
+                         'rate': a.rate, 'interrupted': interrupted})
+    return 0
+
+
+def cmd_record(a):
+    """Record topics of the ROS graph into a bag."""
+    from .record import DEFAULT_TOPICS, parse_topics, record
+    if a.duration is not None and not a.duration > 0:
+        raise ValueError('--duration must be > 0')
+    topics = parse_topics(a.topics) if a.topics else {t: None for t in DEFAULT_TOPICS}
+    counts = record(a.output, topics, storage=a.storage, duration=a.duration,
+                    overwrite=a.overwrite)
+    print(f'recorded {sum(counts.values())} messages into {a.output}: '
+          + ', '.join(f'{k} {v}' for k, v in counts.items()))
+    _write_json(a.json, {'bag': os.path.abspath(a.output), 'storage': a.storage,
+                         'messages': counts})
+    return 0
+
+
+def register(sub):
+    """Add the replay, play and record subcommands to an argparse subparsers object."""
+    from .replay import default_params_file
+    p = sub.add_parser('replay', help='offline replay of a bag through the estimator (no DDS)')
+    p.add_argument('bag', help='rosbag2 bag (directory, or .mcap / .db3 file)')
+    p.add_argument('--output', '-o', help='output directory (default out/replay/<bag name>)')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing output')
+    p.add_argument('--params-file', default=None,
+                   help=f'estimator parameters (ROS 2 YAML; default {default_params_file()})')
+    p.add_argument('--input', choices=('auto', 'normals', 'images'), default='auto',
+                   help='lines/normals, or camera images through the tracker (auto: normals '
+                        'if the bag has them)')
+    p.add_argument('--remap', action='append', metavar='FROM:=TO',
+                   help='rename a bag topic, e.g. /robot/odom:=odom (repeatable)')
+    for role, default in (('odom', 'odom'), ('normals', 'lines/normals'),
+                          ('image', 'camera/image_raw'), ('camera-info', 'camera/camera_info'),
+                          ('truth', 'ground_truth/lines')):
+        p.add_argument(f'--{role}-topic', metavar='NAME', help=f'topic name ({default})')
+    p.add_argument('--tracker-params-file', default=None,
+                   help='image bags: line_tracker parameters (ROS 2 YAML; default '
+                        f"{default_params_file('line_tracker')})")
+    p.add_argument('--tracker-lines', type=int, default=None,
+                   help='image bags: lines the tracker initialises (overrides n_lines)')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                   help='storage of the estimates bag (mcap)')
+    p.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    g = p.add_mutually_exclusive_group()
+    g.add_argument('--progress', dest='progress', action='store_true', default=None,
+                   help='progress bar on stderr (default: when stderr is a terminal)')
+    g.add_argument('--no-progress', dest='progress', action='store_false')
+    p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser('play', help='publish a bag into the ROS graph (timing, /clock)')
+    p.add_argument('bag', help='rosbag2 bag')
+    p.add_argument('--rate', '-r', type=float, default=1.0, help='time scale (1.0)')
+    p.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
+    p.add_argument('--exclude', nargs='+', metavar='TOPIC', help='do not play these topics')
+    p.add_argument('--remap', action='append', metavar='FROM:=TO',
+                   help='publish a bag topic under another name (repeatable)')
+    p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    p.add_argument('--clock-rate', type=float, default=100.0, help='/clock rate, Hz (100)')
+    p.add_argument('--delay', type=float, default=0.5,
+                   help='wait this long (s) after creating the publishers (0.5)')
+    p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
+    p.set_defaults(func=cmd_play)
+
+    p = sub.add_parser('record', help='record topics into a bag (MCAP or sqlite3)')
+    p.add_argument('topics', nargs='*', metavar='TOPIC[:TYPE]',
+                   help='topics, optionally with their type pkg/msg/Name (default: the '
+                        'package interface topics, types discovered)')
+    p.add_argument('--output', '-o', required=True, help='bag directory to create')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                   help='storage plugin (mcap)')
+    p.add_argument('--duration', type=float, help='stop after this many seconds (Ctrl-C)')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing bag')
+    p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
+    p.set_defaults(func=cmd_record)
+
+
+def main(argv=None):
+    """Stand-alone ``replay``/``play``/``record`` parser, handling errors like cli.main."""
+    import argparse
+    ap = argparse.ArgumentParser(prog='active-sfm-lines', description=__doc__)
+    register(ap.add_subparsers(dest='cmd', required=True))
+    a = ap.parse_args(argv)
+    try:
+        return a.func(a)
+    except ValueError as exc:
+        print(f'active-sfm-lines {a.cmd}: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,321 @@
+"""Recording rosbag2 bags: a generic recorder node, the demo's recording, simulated bags.
+
+* :class:`BagRecorder`: an rclpy node that subscribes to a list of topics with generic types
+  (given, or discovered from the graph) and writes every message, serialized as received, into
+  a :class:`bagio.BagWriter` (MCAP by default, sqlite3 on request). Usable on a live robot
+  through ``active-sfm-lines record``.
+* :func:`record_demo`: the closed-loop demo (nodes/loop.py) with a BagRecorder in the same
+  executor; for ``active-sfm-lines demo --record PATH``.
+* :func:`record_sim`: a seeded simulated run (:class:`sim_world.SimWorld`) written straight to
+  a bag without DDS (odom, lines/normals or camera images, ground_truth/lines), for tests and
+  benchmarks of the replay.
+"""
+
+import signal
+import time
+
+import numpy as np
+from rclpy.node import Node
+
+from .bagio import BagWriter, message_class
+
+__all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS', 'demo_topics',
+           'DEFAULT_TOPICS', 'parse_topics']
+
+#: Topics of the closed-loop demo and their types (the interface of docs/nodes.md).
+#: ``lines/normals`` is subscribed before ``odom``, as the estimator node does: in the demo's
+#: single executor, a normals and an odometry message delivered together are then handled
+#: (and logged) in the order the estimator handles them, so the offline replay, which goes
+#: by log time, feeds the core exactly the sequence the live node saw.
+DEMO_TOPICS = {
+    'lines/normals': 'sensor_msgs/msg/PointCloud2',
+    'odom': 'nav_msgs/msg/Odometry',
+    'lines/estimates': 'sensor_msgs/msg/PointCloud2',
+    'ground_truth/lines': 'sensor_msgs/msg/PointCloud2',
+    'cmd_vel': 'geometry_msgs/msg/Twist',
+    'active_sfm/status': 'diagnostic_msgs/msg/DiagnosticArray',
+}
+
+
+def demo_topics(measurements='normals'):
+    """Topics recorded from the demo: :data:`DEMO_TOPICS`, plus the camera with images."""
+    topics = dict(DEMO_TOPICS)
+    if measurements == 'image':
+        topics['camera/image_raw'] = 'sensor_msgs/msg/Image'
+        topics['camera/camera_info'] = 'sensor_msgs/msg/CameraInfo'
+    return topics
+
+
+#: Topics ``active-sfm-lines record`` records when none is given (types discovered).
+DEFAULT_TOPICS = ['odom', 'lines/normals', 'lines/estimates', 'ground_truth/lines',
+                  'cmd_vel', 'active_sfm/status', 'camera/image_raw', 'camera/camera_info']
+
+
+def parse_topics(items):
+    """``['odom', 'cmd_vel:geometry_msgs/msg/Twist']`` -> ``{name: type or None}``."""
+    out = {}
+    for item in items:
+        name, sep, msgtype = item.partition(':')
+        if not name:
+            raise ValueError(f'bad topic {item!r}: expected NAME or NAME:pkg/msg/Type')
+        out[name] = msgtype if sep else None
+    return out
+
+
+def _sub_qos(infos, depth):
+    """Subscription QoS matching the publishers: reliable only if every publisher is."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    reliable = bool(infos) and all(
+        i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    return QoSProfile(depth=depth,
+                      reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class BagRecorder(Node):
+    """Record topics into an open :class:`BagWriter`, messages kept serialized (raw CDR).
+
+    :param writer: an open BagWriter (the caller closes it, which finishes the bag).
+    :param topics: ``{name: 'pkg/msg/Type' or None}`` or a list of names; a topic without a
+        type is subscribed once a publisher shows up in the graph (its type taken from there).
+    :param depth: subscription queue depth.
+    :param reliable: QoS reliability for topics with a given type: True (default, matches
+        reliable publishers), False (best effort, matches any), None (as the publishers
+        already in the graph, best effort if none).
+    Log times are the node clock at reception (use_sim_time makes them bag/sim time).
+    """
+
+    def __init__(self, writer, topics, node_name='bag_recorder', depth=100, reliable=True,
+                 **kwargs):
+        """Create the node and subscribe what can be subscribed."""
+        super().__init__(node_name, **kwargs)
+        self.writer = writer
+        if not isinstance(topics, dict):
+            topics = {t: None for t in topics}
+        self.depth = int(depth)
+        self.reliable = reliable
+        self.pending = {}
+        self.types = {}
+        self.counts = {}
+        self._subs = []
+        for name, msgtype in topics.items():
+            full = self.resolve_topic_name(name)
+            if msgtype:
+                self._subscribe(full, msgtype, given=True)
+            else:
+                self.pending[full] = None
+        if self.pending:
+            self._discover()
+            self.create_timer(0.2, self._discover)
+
+    def _discover(self):
+        if not self.pending:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for name in list(self.pending):
+            types = graph.get(name)
+            if not types:
+                continue
+            if len(types) > 1:
+                self.get_logger().warn(f'topic {name} has several types {types}; recording '
+                                       f'{types[0]}', throttle_duration_sec=5.0)
+            del self.pending[name]
+            self._subscribe(name, types[0], given=False)
+
+    def _subscribe(self, name, msgtype, given):
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        cls = message_class(msgtype)
+        if given and self.reliable is not None:
+            qos = QoSProfile(depth=self.depth, reliability=(
+                ReliabilityPolicy.RELIABLE if self.reliable else ReliabilityPolicy.BEST_EFFORT))
+        else:
+            qos = _sub_qos(self.get_publishers_info_by_topic(name), self.depth)
+        self.writer.add_topic(name, msgtype, qos=qos)
+        self.types[name] = msgtype
+        self.counts[name] = 0
+        self._subs.append(self.create_subscription(
+            cls, name, lambda data, n=name: self._on_msg(n, data), qos, raw=True))
+        self.get_logger().debug(f'recording {name} [{msgtype}]')
+
+    def _on_msg(self, name, data):
+        self.writer.write(name, self.get_clock().now().nanoseconds, data)
+        self.counts[name] += 1
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(f'signal {signum}')
+
+
+def record(path, topics=None, storage='mcap', duration=None, overwrite=False, args=None,
+           max_messages=None, on_ready=None):
+    """Record ``topics`` (default :data:`DEFAULT_TOPICS`) until ``duration`` s or SIGINT/TERM.
+
+    Stopping with Ctrl-C (or SIGTERM) finishes the bag normally, like ``ros2 bag record``; an
+    error while recording discards it. Returns ``{topic: message count}``.
+    :param args: ROS arguments for rclpy.init (e.g. ``['--ros-args', '-r', '__ns:=/robot']``).
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    topics = DEFAULT_TOPICS if topics is None else topics
+    ctx = rclpy.Context()
+    rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    executor = SingleThreadedExecutor(context=ctx)
+    try:
+        with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+            node = BagRecorder(w, topics, context=ctx)
+            executor.add_node(node)
+            if on_ready is not None:
+                on_ready(node)
+            t0 = time.monotonic()
+            try:
+                while ctx.ok() and (duration is None or time.monotonic() - t0 < duration):
+                    executor.spin_once(timeout_sec=0.05)
+                    if max_messages is not None and sum(node.counts.values()) >= max_messages:
+                        break
+            except KeyboardInterrupt:
+                pass   # a normal stop: the bag is finished below
+            counts = dict(node.counts)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return counts
+
+
+def record_demo(path, duration=10.0, storage='mcap', overwrite=False, topics=None, **loop_kw):
+    """Run the closed-loop demo (nodes.loop.run_loop) while recording it into a bag.
+
+    ``topics``: ``{name: type}`` (default :data:`DEMO_TOPICS`); ``loop_kw`` go to
+    ``run_loop`` (sim, estimator, controller overrides, ...). Returns (Record, counts).
+    """
+    from .nodes.loop import run_loop
+    holder = {}
+
+    def make(ctx):
+        holder['node'] = BagRecorder(w, topics or DEMO_TOPICS, context=ctx)
+        return holder['node']
+    extra = tuple(loop_kw.pop('extra_nodes', ()))
+    with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+        rec = run_loop(duration, extra_nodes=(make,) + extra, **loop_kw)
+        counts = dict(holder['node'].counts)
+    return rec, counts
+
+
+# --------------------------------------------------------------------------------------------
+# Simulated bags (no DDS)
+# --------------------------------------------------------------------------------------------
+
+#: Camera of the simulated image bags: 640x480, f = 600 px, no distortion.
+SIM_K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+SIM_SIZE = (640, 480)
+T0_NS = 1_700_000_000_000_000_000
+
+
+def sim_command(t):
+    """Return the smooth planar excitation of the simulated bags: (vx, vy, wz) at time t."""
+    return np.array([0.3 * np.cos(0.6 * t), 0.25 * np.sin(0.5 * t), 0.08 * np.sin(0.9 * t)])
+
+
+def _odom_msg(world, stamp, odom_frame='odom', base_frame='base_link'):
+    from geometry_msgs.msg import Quaternion
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Header
+    x, y, yaw = world.pose()
+    v, w = world.odom_twist()
+    m = Odometry(header=Header(stamp=stamp, frame_id=odom_frame), child_frame_id=base_frame)
+    m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
+    m.pose.pose.orientation = Quaternion(z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+    t = m.twist.twist
+    t.linear.x, t.linear.y, t.linear.z = (float(c) for c in v)
+    t.angular.x, t.angular.y, t.angular.z = (float(c) for c in w)
+    return m
+
+
+def _segments_cam(world, half=0.35):
+    """Return the world lines as segments in the current camera optical frame, (N, 2, 3).
+
+    Each is ``2 half`` long, centred on the line's point closest to the initial camera.
+    """
+    d, n = world.world_lines()
+    c0 = world.extrinsic.t                      # initial camera centre in odom
+    p_orig = np.cross(d, n)                     # closest point to the odom origin
+    p0 = p_orig + d * np.sum((c0 - p_orig) * d, -1, keepdims=True)
+    seg_w = np.stack([p0 - half * d, p0 + half * d], axis=1)
+    Rwc, twc = world.camera_pose()
+    return (seg_w - twc) @ Rwc
+
+
+def record_sim(path, duration=5.0, n_lines=3, seed=0, storage='mcap', overwrite=False,
+               odom_rate=50.0, normals_rate=30.0, images=False, odom_noise=0.02,
+               normal_noise=2e-4, command=sim_command, camera_frame='camera_optical_frame',
+               image_noise=5.0):
+    """Write a simulated run into a bag without DDS; return the message counts.
+
+    Topics: ``odom`` (nav_msgs/Odometry at ``odom_rate``), ``ground_truth/lines`` and either
+    ``lines/normals`` (sim_base's angular noise) or, with ``images``, ``camera/image_raw``
+    (rendered 640x480 mono8) + ``camera/camera_info``, at ``normals_rate``. Header stamps
+    start at 1.7e9 s; log times equal the stamps. The base follows ``command(t)``.
+    """
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
+
+    from . import msgs
+    from .sim_world import SimWorld
+    world = SimWorld(n_lines=n_lines, seed=seed, odom_noise=odom_noise,
+                     normal_noise=normal_noise, lag=0.1)
+    events = []
+    n_odom = int(np.floor(duration * odom_rate)) + 1
+    n_norm = int(np.floor(duration * normals_rate)) + 1
+    events += [(int(round(k * 1e9 / odom_rate)), 0) for k in range(n_odom)]
+    events += [(int(round(k * 1e9 / normals_rate)), 1) for k in range(n_norm)]
+    events.sort()
+    counts = {}
+    if images:
+        from .render import render_lines
+        rng = np.random.default_rng(seed + 1)
+    with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+        w.add_topic('odom', 'nav_msgs/msg/Odometry')
+        w.add_topic('ground_truth/lines', 'sensor_msgs/msg/PointCloud2')
+        if images:
+            w.add_topic('camera/image_raw', 'sensor_msgs/msg/Image')
+            w.add_topic('camera/camera_info', 'sensor_msgs/msg/CameraInfo')
+            info = None
+        else:
+            w.add_topic('lines/normals', 'sensor_msgs/msg/PointCloud2')
+
+        def put(topic, ns, msg):
+            w.write(topic, ns, serialize_message(msg))
+            counts[topic] = counts.get(topic, 0) + 1
+        for rel_ns, kind in events:
+            t = rel_ns * 1e-9
+            world.advance(t)
+            world.set_command(command(t))
+            ns = T0_NS + rel_ns
+            stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            if kind == 0:
+                put('odom', ns, _odom_msg(world, stamp))
+                continue
+            header = Header(stamp=stamp, frame_id=camera_frame)
+            ids_t, d, l, h_t = world.true_lines()
+            if images:
+                if info is None:
+                    info = msgs.kd_to_camera_info(header, SIM_K, np.zeros(5), SIM_SIZE)
+                info.header = header
+                img = render_lines(_segments_cam(world), SIM_K, None, SIM_SIZE, rng=rng,
+                                   noise_sigma=image_noise)
+                put('camera/camera_info', ns, info)
+                put('camera/image_raw', ns, msgs.gray_to_image(header, img))
+            else:
+                ids, h = world.normals()
+                put('lines/normals', ns, msgs.normals_to_cloud(header, ids, h))
+            put('ground_truth/lines', ns, msgs.estimates_to_cloud(header, ids_t, d, h_t, l))
+    return counts

@@ -1,0 +1,811 @@
+"""Offline replay of a rosbag2 bag through the estimator, without DDS.
+
+``active-sfm-lines replay BAG`` reads ``odom`` and ``lines/normals`` (or ``camera/image_raw``
+with ``camera/camera_info``, then the moving-edges tracker turns the images into normals
+first), runs :class:`active_sfm_lines.estimator.Estimator` -- the core the ``estimator`` node
+runs -- on every message in the bag's order (log time, i.e. the order a recorder received
+them), as fast as it can, and writes into ``--output``:
+
+* ``estimates/``: a bag with ``lines/estimates`` (the node's layout; header = that of the
+  normals used, log time = the normals' log time in the input bag);
+* ``line_<id>.csv``: per line stamp, estimate, chi, eigenvalues, innovation, gain, flags,
+  and the error against ``ground_truth/lines`` when the bag has it;
+* ``states.png``, ``errors.png`` (with ground truth), ``eigenvalues.png``, ``velocities.png``;
+* ``summary.md`` (the table printed) and ``summary.json`` (the ``--json`` summary).
+
+Messages are converted exactly as the node converts them (frame checks, ``msgs`` parsers,
+:meth:`Estimator.add_odom` / :meth:`Estimator.add_normals`, ``msgs.estimates_to_cloud``),
+and the Estimator is built from the same YAML parameter file as the node
+(:func:`estimator_params`), so a replay reproduces what the live node published.
+
+The output is written into a hidden temporary sibling directory and renamed at the end: an
+interrupted or failed replay leaves nothing behind.
+"""
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+import yaml
+
+from . import metrics, msgs
+from .bagio import BagError, BagExistsError, BagReader, BagWriter
+from .base import Extrinsic
+from .estimator import Estimator
+from .geometry import line_error
+from .paths import config_file
+
+__all__ = ['estimator_params', 'make_estimator', 'default_params_file', 'NodeCore',
+           'tracker_params', 'TrackerCore',
+           'ReplayResult', 'replay_bag', 'replay', 'TOPICS']
+
+#: Default topic names (relative, as the nodes use them) and their types.
+TOPICS = {
+    'odom': ('odom', 'nav_msgs/msg/Odometry'),
+    'normals': ('lines/normals', 'sensor_msgs/msg/PointCloud2'),
+    'image': ('camera/image_raw', 'sensor_msgs/msg/Image'),
+    'camera_info': ('camera/camera_info', 'sensor_msgs/msg/CameraInfo'),
+    'truth': ('ground_truth/lines', 'sensor_msgs/msg/PointCloud2'),
+    'estimates': ('lines/estimates', 'sensor_msgs/msg/PointCloud2'),
+}
+
+#: The estimator node's parameters used by the core, with the node's defaults and ranges
+#: (nodes/estimator.py declares the same; ``None``: no range).
+_PARAMS = {
+    'alpha': (2000.0, (1e-3, 1e6)),
+    'alpha_final': (0.0, (0.0, 1e6)),
+    'alpha_info': (0.5, (1e-6, 1e6)),
+    'initial_depth': (1.0, (0.05, 100.0)),
+    'id_timeout': (1.0, (0.01, 60.0)),
+    'max_gap': (0.5, (0.001, 10.0)),
+    'odom_hold': (0.05, (0.0, 1.0)),
+    'max_substep': (0.005, (1e-4, 0.1)),
+    'odom_smoothing': (0.0, (0.0, 5.0)),
+    'camera_frame': ('camera_optical_frame', None),
+    'base_frame': ('base_link', None),
+    'camera_xyz': ([0.0, 0.0, 0.3], None),
+    'camera_rpy': ([-1.5707963267948966, 0.0, -1.5707963267948966], None),
+}
+_CORE_KEYS = ('alpha', 'alpha_final', 'alpha_info', 'initial_depth', 'id_timeout', 'max_gap',
+              'odom_hold', 'max_substep', 'odom_smoothing')
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------------
+
+def default_params_file(node='estimator'):
+    """Path of the package's config/<node>.yaml (see :func:`paths.config_file`)."""
+    return config_file(node)
+
+
+def _node_section(doc, node):
+    """Merge the ``ros__parameters`` that apply to ``node`` (``/**`` first, like rcl)."""
+    out = {}
+    if not isinstance(doc, dict):
+        raise ValueError('parameter file must be a mapping of node names')
+    for key in ('/**', node, '/' + node):
+        sec = doc.get(key)
+        if sec is None:
+            continue
+        if not isinstance(sec, dict) or not isinstance(sec.get('ros__parameters', {}), dict):
+            raise ValueError(f"parameter file section '{key}' has no ros__parameters mapping")
+        out.update(sec.get('ros__parameters') or {})
+    return out
+
+
+def estimator_params(params_file=None, overrides=None, node='estimator'):
+    """Estimator node parameters from a ROS 2 YAML parameter file, as the node would get them.
+
+    Starts from the node's declared defaults, applies the file's ``/**`` and ``<node>``
+    sections, then ``overrides``; checks the node's declared ranges. ``params_file`` None:
+    the package's config/estimator.yaml; '' or False: the defaults only.
+
+    :raises ValueError: unreadable file, wrong types, or a value out of its range.
+    """
+    p = {k: v for k, (v, _) in _PARAMS.items()}
+    if params_file is None:
+        params_file = default_params_file(node)
+    if params_file:
+        try:
+            with open(params_file) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'cannot read parameter file {params_file}: '
+                             f'{" ".join(str(exc).split())}') from None
+        for k, v in _node_section(doc, node).items():
+            if k in p:
+                p[k] = v
+    for k, v in (overrides or {}).items():
+        if k not in p:
+            raise ValueError(f'unknown estimator parameter {k!r}')
+        p[k] = v
+    for k, (default, rng) in _PARAMS.items():
+        v = p[k]
+        if isinstance(default, float):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f'estimator parameter {k} must be a number, got {v!r}')
+            v = float(v)
+            if not (math.isfinite(v) and rng[0] <= v <= rng[1]):
+                raise ValueError(f'estimator parameter {k} = {v:g} outside its range '
+                                 f'[{rng[0]:g}, {rng[1]:g}]')
+        elif isinstance(default, str):
+            if not isinstance(v, str):
+                raise ValueError(f'estimator parameter {k} must be a string, got {v!r}')
+        else:
+            if (not isinstance(v, (list, tuple)) or len(v) != 3
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                               for x in v)):
+                raise ValueError(f'estimator parameter {k} must be 3 numbers, got {v!r}')
+            v = [float(x) for x in v]
+        p[k] = v
+    return p
+
+
+def make_estimator(params):
+    """Build the Estimator the node builds from the same parameters (see nodes/estimator.py)."""
+    ext = Extrinsic.from_rpy(list(params['camera_xyz']), list(params['camera_rpy']))
+    kw = {k: params[k] for k in _CORE_KEYS}
+    return Estimator(ext, **kw)
+
+
+class NodeCore:
+    """The estimator node's message handling, without rclpy: messages in, estimates out.
+
+    Mirrors ``EstimatorNode._on_odom`` / ``_on_normals``: frame checks, conversions with
+    :mod:`msgs`, the core calls; rejected input is counted (and the first reasons kept)
+    instead of logged.
+    """
+
+    def __init__(self, params):
+        """Build the core from estimator parameters (:func:`estimator_params`)."""
+        self.params = dict(params)
+        self.core = make_estimator(params)
+        self.camera_frame = params['camera_frame']
+        self.base_frame = params['base_frame']
+        self.dropped = {'odometry': 0, 'normals': 0}
+        self.reasons = {}
+
+    def _drop(self, what, exc):
+        self.dropped[what] += 1
+        self.reasons.setdefault(what, str(exc))
+
+    def on_odom(self, msg):
+        """Handle a nav_msgs/Odometry; return (stamp, v, w) or None if dropped."""
+        try:
+            if self.base_frame and msg.child_frame_id != self.base_frame:
+                raise ValueError(f"child_frame_id '{msg.child_frame_id}' is not "
+                                 f"'{self.base_frame}' (the twist must be in base_link)")
+            v, w = msgs.odom_twist(msg)
+            t = msgs.stamp_to_sec(msg.header.stamp)
+            self.core.add_odom(t, v, w)
+        except ValueError as exc:
+            self._drop('odometry', exc)
+            return None
+        return t, v, w
+
+    def on_normals(self, msg):
+        """Handle a lines/normals PointCloud2; return (estimates cloud, t, result) or None."""
+        try:
+            if self.camera_frame and msg.header.frame_id != self.camera_frame:
+                raise ValueError(f"frame_id '{msg.header.frame_id}' is not "
+                                 f"'{self.camera_frame}'")
+            ids, h = msgs.cloud_to_normals(msg)
+            t = msgs.stamp_to_sec(msg.header.stamp)
+            r = self.core.add_normals(t, ids, h)
+            est = msgs.estimates_to_cloud(msg.header, r['ids'], r['d'], r['h'], r['l'])
+        except ValueError as exc:
+            self._drop('normals', exc)
+            return None
+        return est, t, r
+
+
+# --------------------------------------------------------------------------------------------
+# Replay
+# --------------------------------------------------------------------------------------------
+
+class _Progress:
+    """A one-line progress bar on stderr (only when enabled; redrawn at most 10 times/s)."""
+
+    def __init__(self, total, enabled, stream=None):
+        self.total = max(int(total), 1)
+        self.enabled = bool(enabled)
+        self.stream = stream or sys.stderr
+        self.t_last = 0.0
+        self.t0 = time.perf_counter()
+        self.shown = False
+
+    def update(self, n, force=False):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self.t_last < 0.1:
+            return
+        self.t_last = now
+        frac = min(n / self.total, 1.0)
+        width = 30
+        bar = '#' * int(frac * width) + '.' * (width - int(frac * width))
+        rate = n / max(now - self.t0, 1e-9)
+        self.stream.write(f'\rreplay [{bar}] {100 * frac:5.1f}% {n}/{self.total} msgs '
+                          f'{rate:8.0f} msg/s')
+        self.stream.flush()
+        self.shown = True
+
+    def close(self, n):
+        if self.enabled:
+            self.update(n, force=True)
+            self.stream.write('\n')
+            self.stream.flush()
+
+
+class ReplayResult:
+    """Everything a replay produced (in memory)."""
+
+    def __init__(self):
+        """Empty result."""
+        self.est = []          # (log_ns, cloud, t, result dict)
+        self.odom = []         # (t, vx, vy, vz, wx, wy, wz) accepted odometry, base_link
+        self.truth = {}        # stamp -> (ids, d, l, h)
+        self.input = None      # 'normals' or 'images'
+        self.counts = {}       # messages read per role
+        self.dropped = {}
+        self.reasons = {}
+        self.tracker = {}      # image mode: frames, frames without lines, init frame
+        self.wall = 0.0        # seconds spent in the replay loop
+        self.bag_duration = 0.0
+        self.id_map = {}       # image mode: tracker id -> ground-truth id
+
+    def t_ref(self):
+        """Time origin: the first ground-truth stamp, else the first estimate's stamp."""
+        if self.truth:
+            return min(self.truth)
+        return self.est[0][2] if self.est else 0.0
+
+    def series(self):
+        """Per id dict of arrays: t (relative), stamp, d, l, h, chi, sigma2, innovation, ..."""
+        rows = {}
+        for _, _, t, r in self.est:
+            for j, i in enumerate(r['ids'].tolist()):
+                rows.setdefault(int(i), []).append((t, j, r))
+        t0 = self.t_ref()
+        out = {}
+        for i, items in rows.items():
+            s = {'stamp': np.array([t for t, _, _ in items])}
+            s['t'] = s['stamp'] - t0
+            for key in ('d', 'l', 'h', 'chi', 'sigma2', 'innovation', 'gain', 'converged',
+                        'reset', 'failed'):
+                s[key] = np.array([r[key][j] for _, j, r in items])
+            s['error'] = self._errors(i, s)
+            out[i] = s
+        return out
+
+    def _errors(self, i, s):
+        if not self.truth:
+            return None
+        ti = self.id_map.get(i, i) if self.input == 'images' else i
+        err = np.full(len(s['stamp']), np.nan)
+        for k, t in enumerate(s['stamp'].tolist()):
+            tr = self.truth.get(t)
+            if tr is None:
+                continue
+            pos = np.flatnonzero(tr[0] == ti)
+            if len(pos):
+                p = pos[0]
+                err[k] = float(line_error(tr[1][p], tr[2][p], tr[3][p],
+                                          s['d'][k], s['l'][k], s['h'][k]))
+        return err if np.isfinite(err).any() else None
+
+
+def _match_truth(res):
+    """Image mode: give each tracker id the ground-truth id whose normal is the closest."""
+    first = {}
+    for _, _, t, r in res.est:
+        if t not in res.truth:
+            continue
+        for j, i in enumerate(r['ids'].tolist()):
+            first.setdefault(int(i), (t, r['h'][j]))
+    used = set()
+    for i, (t, h) in sorted(first.items()):
+        tids, _, _, th = res.truth[t]
+        score = np.abs(th @ h)
+        for k in np.argsort(-score):
+            if int(tids[k]) not in used and score[k] > 0.99:
+                res.id_map[i] = int(tids[k])
+                used.add(int(tids[k]))
+                break
+
+
+def _remap_arg(remap):
+    if remap is None:
+        return {}
+    if isinstance(remap, dict):
+        return dict(remap)
+    out = {}
+    for item in remap:
+        src, sep, dst = item.partition(':=')
+        if not sep or not src or not dst:
+            raise ValueError(f"bad remap {item!r}: expected FROM:=TO, e.g. /robot/odom:=odom")
+        out[src] = dst
+    return out
+
+
+def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
+               tracker_params_file=None, tracker_overrides=None, progress=False,
+               on_message=None):
+    """Run the estimator over a bag in memory; return a :class:`ReplayResult`.
+
+    :param params: estimator parameters (default: :func:`estimator_params` of the package's
+        config/estimator.yaml).
+    :param remap: ``{bag_topic: name}`` or a list of ``'FROM:=TO'``.
+    :param topics: optional ``{role: name}`` overriding :data:`TOPICS` names (roles odom,
+        normals, image, camera_info, truth).
+    :param input_kind: 'normals', 'images', or 'auto' (normals if the bag has them).
+    :param tracker_params_file: image mode: the line_tracker YAML file (default the
+        package's config/line_tracker.yaml); ``tracker_overrides``: e.g. ``{'n_lines': 2}``.
+    :param on_message: optional callback ``f(count)`` after every message (tests).
+    :raises BagError, BagTopicError: unreadable bag, missing topics (the message lists the
+        topics the bag has).
+    """
+    if params is None:
+        params = estimator_params()
+    names = {role: name for role, (name, _) in TOPICS.items()}
+    names.update(topics or {})
+    types = {role: t for role, (_, t) in TOPICS.items()}
+    res = ReplayResult()
+    node = NodeCore(params)
+    with BagReader(bag, remap=_remap_arg(remap)) as rd:
+        have = {n.lstrip('/'): t for n, t in rd.topics().items()}
+
+        def present(role):
+            return have.get(names[role].lstrip('/')) == types[role]
+        if input_kind == 'auto':
+            input_kind = ('images' if not present('normals') and present('image')
+                          else 'normals')
+        if input_kind not in ('normals', 'images'):
+            raise ValueError(f"input must be 'auto', 'normals' or 'images', got {input_kind!r}")
+        roles = ['odom'] + (['normals'] if input_kind == 'normals' else ['image', 'camera_info'])
+        rd.require({names[r]: types[r] for r in roles})
+        if present('truth'):
+            roles.append('truth')
+        res.input = input_kind
+        counts = rd.message_counts()
+        total = sum(counts.get(names[r], counts.get('/' + names[r].lstrip('/'), 0))
+                    for r in roles)
+        res.bag_duration = rd.duration_ns * 1e-9
+        role_of = {names[r]: r for r in roles}
+        res.counts = {r: 0 for r in roles}
+        bar = _Progress(total, progress)
+        tracker = (TrackerCore(tracker_params(tracker_params_file, tracker_overrides))
+                   if input_kind == 'images' else None)
+        t_start = time.perf_counter()
+        n = 0
+        for topic, log_ns, msg in rd.messages([names[r] for r in roles]):
+            role = role_of[topic]
+            res.counts[role] += 1
+            if role == 'odom':
+                o = node.on_odom(msg)
+                if o is not None:
+                    res.odom.append((o[0], *o[1], *o[2]))
+            elif role == 'normals':
+                out = node.on_normals(msg)
+                if out is not None:
+                    res.est.append((log_ns, *out))
+            elif role == 'truth':
+                try:
+                    ids, d, h, l = msgs.cloud_to_estimates(msg)   # noqa: E741
+                    res.truth[msgs.stamp_to_sec(msg.header.stamp)] = (ids, d, l, h)
+                except ValueError as exc:
+                    res.reasons.setdefault('ground_truth', str(exc))
+            elif role == 'camera_info':
+                tracker.on_info(msg)
+            else:
+                cloud = tracker.on_image(msg)
+                out = None if cloud is None else node.on_normals(cloud)
+                if out is not None:
+                    res.est.append((log_ns, *out))
+            n += 1
+            bar.update(n)
+            if on_message is not None:
+                on_message(n)
+        res.wall = time.perf_counter() - t_start
+        bar.close(n)
+    res.dropped = dict(node.dropped)
+    res.reasons.update(node.reasons)
+    if tracker is not None:
+        res.tracker = tracker.stats()
+        res.dropped.update(tracker.dropped)
+        res.reasons.update(tracker.reasons)
+        if res.truth:
+            _match_truth(res)
+    return res
+
+
+#: The line_tracker node's parameters (nodes/line_tracker.py) with its defaults and ranges.
+_TRACKER_PARAMS = {
+    'camera_frame': ('camera_optical_frame', None),
+    'n_lines': (3, (1, 50)),
+    'endpoints': (None, None),
+    'sample_step': (5.0, (1.0, 100.0)),
+    'search_range': (8, (1, 50)),
+    'threshold': (15.0, (0.1, 255.0)),
+    'profile': ('bar', None),
+    'bar_width': (3.0, (1.0, 30.0)),
+    'min_sites': (8, (2, 1000)),
+    'max_lost_frames': (300, (1, 100000)),
+    'debug_image': (False, None),
+}
+
+
+def tracker_params(params_file=None, overrides=None):
+    """line_tracker node parameters from its YAML file (default config/line_tracker.yaml).
+
+    Defaults, ranges and the ``endpoints`` check are the node's; :class:`tracker.TrackerParams`
+    supplies the defaults of the tuning values.
+    """
+    from .tracker import TrackerParams
+    d = TrackerParams()
+    p = {k: (getattr(d, k) if hasattr(d, k) else v) for k, (v, _) in _TRACKER_PARAMS.items()}
+    if params_file is None:
+        params_file = default_params_file('line_tracker')
+    if params_file:
+        try:
+            with open(params_file) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'cannot read parameter file {params_file}: '
+                             f'{" ".join(str(exc).split())}') from None
+        for k, v in _node_section(doc, 'line_tracker').items():
+            if k in p:
+                p[k] = v
+    for k, v in (overrides or {}).items():
+        if k not in p:
+            raise ValueError(f'unknown line_tracker parameter {k!r}')
+        p[k] = v
+    for k, (_, rng) in _TRACKER_PARAMS.items():
+        v = p[k]
+        if rng is not None:
+            kind = int if isinstance(rng[0], int) else float
+            ok_type = (isinstance(v, int) if kind is int else isinstance(v, (int, float)))
+            if isinstance(v, bool) or not ok_type:
+                raise ValueError(f'line_tracker parameter {k} must be a{"n integer" if kind is int else " number"}, got {v!r}')  # noqa: E501
+            v = kind(v)
+            if not rng[0] <= v <= rng[1]:
+                raise ValueError(f'line_tracker parameter {k} = {v} outside its range '
+                                 f'[{rng[0]}, {rng[1]}]')
+            p[k] = v
+    ends = [] if p['endpoints'] is None else list(p['endpoints'])
+    if len(ends) % 4 or not np.all(np.isfinite(np.asarray(ends, float))):
+        raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
+    p['endpoints'] = [float(x) for x in ends] or None
+    return p
+
+
+class TrackerCore:
+    """The line_tracker node's image handling, without rclpy (mirrors LineTrackerNode).
+
+    camera_info -> camera (a changed one restarts the tracker, ids continue); image -> size
+    and stamp checks, grey conversion, (re)initialisation from ``n_lines`` LSD segments or
+    ``endpoints``, :meth:`tracker.LineTracker.update`, and a ``lines/normals`` cloud with the
+    image header (None when no line is tracked, as the node then publishes nothing).
+    """
+
+    def __init__(self, params):
+        """Build from line_tracker parameters (:func:`tracker_params`)."""
+        from .tracker import TrackerParams
+        self.camera_frame = params['camera_frame']
+        self.n_lines = int(params['n_lines'])
+        ends = params['endpoints']
+        self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if ends else None
+        self.params = TrackerParams(**{k: params[k] for k in (
+            'sample_step', 'search_range', 'threshold', 'profile', 'bar_width', 'min_sites',
+            'max_lost_frames')})
+        self.camera = None
+        self.tracker = None
+        self.next_id = 0
+        self.last_stamp = None
+        self.frames = 0
+        self.empty = 0
+        self.init_frames = []
+        self.time = 0.0
+        self.dropped = {'images': 0, 'camera_info': 0}
+        self.reasons = {}
+
+    def on_info(self, msg):
+        """Handle a camera_info."""
+        from .tracker import LineTracker
+        try:
+            K, D, size = msgs.camera_info_to_kd(msg)
+            LineTracker(K, D, self.params, image_size=size)
+        except ValueError as exc:
+            self.dropped['camera_info'] += 1
+            self.reasons.setdefault('camera_info', str(exc))
+            return
+        if self.camera is not None and (size != self.camera[2]
+                                        or not np.array_equal(K, self.camera[0])
+                                        or not np.array_equal(D, self.camera[1])):
+            self._drop_tracker()
+        self.camera = (K, D, size)
+
+    def _drop_tracker(self):
+        if self.tracker is not None:
+            self.next_id = max(self.next_id, self.tracker._next_id)
+        self.tracker = None
+
+    def on_image(self, msg):
+        """Handle an image; return the lines/normals cloud (or None: nothing published)."""
+        import cv2
+        t0 = time.perf_counter()
+        try:
+            return self._process(msg)
+        except (ValueError, cv2.error) as exc:
+            self.dropped['images'] += 1
+            self.reasons.setdefault('images', str(exc))
+            return None
+        finally:
+            self.time += time.perf_counter() - t0
+
+    def _process(self, msg):
+        from std_msgs.msg import Header
+
+        from .tracker import LineTracker
+        if self.camera is None:
+            raise ValueError('no valid camera_info received yet on camera/camera_info')
+        K, D, (w, h) = self.camera
+        if (msg.width, msg.height) != (w, h):
+            raise ValueError(f'image size {msg.width}x{msg.height} does not match '
+                             f'camera_info {w}x{h}')
+        stamp = msgs.stamp_to_sec(msg.header.stamp)
+        if self.last_stamp is not None and stamp <= self.last_stamp:
+            raise ValueError(f'stamp {stamp:.9f} not after the previous {self.last_stamp:.9f}')
+        gray = msgs.image_to_gray(msg)
+        if gray.shape != (h, w):
+            raise ValueError(f'image shape {gray.shape} does not match camera_info')
+        self.last_stamp = stamp
+        if self.tracker is not None and not self.tracker.lines:
+            self._drop_tracker()
+        if self.tracker is None:
+            tr = LineTracker(K, D, self.params, image_size=(w, h))
+            tr._next_id = self.next_id
+            try:
+                ids = tr.initialize(gray, self.n_lines, self.endpoints)
+            except ValueError as exc:
+                raise ValueError(f'initialisation failed ({exc}); retrying on the next '
+                                 'image') from None
+            if not ids:
+                raise ValueError('initialisation found no line; retrying on the next image')
+            self.tracker = tr
+            self.init_frames.append(self.frames)
+        out = self.tracker.update(gray)
+        self.frames += 1
+        header = Header(stamp=msg.header.stamp,
+                        frame_id=msg.header.frame_id or self.camera_frame)
+        good = np.all(np.isfinite(out.normals), axis=1) if len(out.ids) else []
+        if len(out.ids) and np.any(good):
+            return msgs.normals_to_cloud(header, out.ids[good].astype(np.uint32),
+                                         out.normals[good])
+        self.empty += 1
+        return None
+
+    def stats(self):
+        """Frames tracked, frames without a published cloud, (re)initialisation frames."""
+        return {'frames': self.frames, 'frames_without_lines': self.empty,
+                'init_frame': self.init_frames[0] if self.init_frames else None,
+                'init_frames': self.init_frames, 'tracker_time_s': self.time}
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+
+_CSV_HEAD = ['stamp', 't', 'dx', 'dy', 'dz', 'hx', 'hy', 'hz', 'l', 'chi_x', 'chi_y', 'chi_z',
+             'sigma2_1', 'sigma2_2', 'innovation', 'gain', 'converged', 'reset', 'failed',
+             'error']
+
+
+def _write_csv(path, s):
+    with open(path, 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(_CSV_HEAD)
+        err = s['error']
+        for k in range(len(s['t'])):
+            e = '' if err is None or not np.isfinite(err[k]) else repr(float(err[k]))
+            w.writerow([f"{s['stamp'][k]:.9f}", f"{s['t'][k]:.9f}"]
+                       + [repr(float(x)) for x in s['d'][k]]
+                       + [repr(float(x)) for x in s['h'][k]] + [repr(float(s['l'][k]))]
+                       + [repr(float(x)) for x in s['chi'][k]]
+                       + [repr(float(x)) for x in s['sigma2'][k]]
+                       + [repr(float(s['innovation'][k])), repr(float(s['gain'][k])),
+                          int(s['converged'][k]), int(s['reset'][k]), int(s['failed'][k]), e])
+
+
+def _figures(res, series, out_dir):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    def save(fig, name):
+        fig.tight_layout()
+        path = os.path.join(out_dir, name)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        return name
+
+    names = []
+    t0 = res.t_ref()
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for i, s in sorted(series.items()):
+        axes[0].plot(s['t'], s['l'], label=f'line {i} estimate')
+        for c in range(3):
+            axes[1].plot(s['t'], s['chi'][:, c], f'C{c}', lw=0.8,
+                         ls=('-', '--', ':', '-.')[i % 4])
+    if res.truth:
+        st = np.array(sorted(res.truth))
+        for i in sorted(series):
+            ti = res.id_map.get(i, i) if res.input == 'images' else i
+            lt = [res.truth[t][2][res.truth[t][0] == ti] for t in st]
+            ok = np.array([len(x) > 0 for x in lt])
+            if ok.any():
+                axes[0].plot(st[ok] - t0, [x[0] for x, o in zip(lt, ok) if o], 'k:', lw=0.8)
+    axes[0].set_ylabel('depth l (m)')
+    axes[0].set_title('estimated states (dotted black: ground truth)')
+    axes[0].legend(fontsize=7)
+    axes[1].set_ylabel('chi = d / l (x y z)')
+    axes[1].set_xlabel('t (s)')
+    names.append(save(fig, 'states.png'))
+
+    if any(s['error'] is not None for s in series.values()):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for i, s in sorted(series.items()):
+            if s['error'] is not None:
+                ax.semilogy(s['t'], np.maximum(s['error'], 1e-6), label=f'line {i}')
+        ax.axhline(metrics.CONVERGENCE_THRESHOLD, color='k', lw=0.5, ls=':')
+        ax.set_xlabel('t (s)')
+        ax.set_title('estimation error ||L - L_est|| (vs ground_truth/lines)')
+        ax.legend()
+        names.append(save(fig, 'errors.png'))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, s in sorted(series.items()):
+        ax.plot(s['t'], s['sigma2'][:, 0], f'C{i % 10}', label=f'line {i} sigma_1^2')
+        ax.plot(s['t'], s['sigma2'][:, 1], f'C{i % 10}', ls='--', label=f'line {i} sigma_2^2')
+    ax.set_xlabel('t (s)')
+    ax.set_title('eigenvalues of Omega Omega^T')
+    ax.legend(fontsize=7, ncol=2)
+    names.append(save(fig, 'eigenvalues.png'))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if res.odom:
+        od = np.array(res.odom)
+        for j, (c, lab) in enumerate(((1, 'vx'), (2, 'vy'), (6, 'wz'))):
+            ax.plot(od[:, 0] - t0, od[:, c], f'C{j}', lw=0.8, label=f'{lab} (odom)')
+    ax.set_xlabel('t (s)')
+    ax.set_ylabel('m/s, rad/s')
+    ax.set_title('base velocity from odometry (base_link)')
+    ax.legend(fontsize=7)
+    names.append(save(fig, 'velocities.png'))
+    return names
+
+
+def summarize(res, series):
+    """Return the summary dict (``--json``: ``lines`` as in the Core issue, plus more)."""
+    lines = []
+    for i, s in sorted(series.items()):
+        e = s['error']
+        ok = e is not None and np.isfinite(e[-1]) if e is not None else False
+        if e is not None:
+            fin = np.isfinite(e)
+            conv = float(metrics.convergence_time(s['t'][fin], e[fin]))
+        entry = {'id': int(i),
+                 'error': float(e[np.isfinite(e)][-1]) if e is not None else None,
+                 'convergence_time': (None if e is None or not np.isfinite(conv)
+                                      else conv),
+                 'depth': float(s['l'][-1]), 'messages': int(len(s['t'])),
+                 'converged_flag': bool(s['converged'][-1]),
+                 'final_stamp': float(s['stamp'][-1])}
+        if not ok and e is not None:
+            entry['note'] = 'last estimate had no ground truth at its stamp'
+        if res.input == 'images' and res.truth:
+            entry['truth_id'] = res.id_map.get(i)
+        lines.append(entry)
+    speed = res.bag_duration / res.wall if res.wall > 0 else None
+    out = {'lines': lines, 'input': res.input, 'messages': res.counts,
+           'estimates': len(res.est), 'dropped': res.dropped, 'drop_reasons': res.reasons,
+           'bag_duration': res.bag_duration, 'replay_wall_time': res.wall,
+           'speed': speed, 'ground_truth': bool(res.truth)}
+    if res.tracker:
+        out['tracker'] = res.tracker
+    return out
+
+
+def format_table(summary):
+    """Markdown table of the per-line summary."""
+    def f(x, fmt):
+        return 'n/a' if x is None else format(x, fmt)
+    rows = ['| line | estimates | final depth (m) | final error | convergence time (s) |',
+            '|---|---|---|---|---|']
+    for ln in summary['lines']:
+        rows.append(f"| {ln['id']} | {ln['messages']} | {ln['depth']:.4f} | "
+                    f"{f(ln['error'], '.3g')} | {f(ln['convergence_time'], '.3f')} |")
+    return '\n'.join(rows)
+
+
+def _check_output(out, overwrite):
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not overwrite:
+        raise BagExistsError(f'output {out} already exists (use --overwrite to replace it)')
+    if out.is_symlink() or not out.is_dir():
+        raise BagExistsError(f'output {out} exists and is not a directory; not replacing it')
+    if any(out.iterdir()) and not (out / 'summary.json').is_file():
+        raise BagExistsError(f'output {out} is a non-empty directory that is not a replay '
+                             'output (no summary.json); not replacing it')
+
+
+def replay(bag, output, params_file=None, overwrite=False, remap=None, topics=None,
+           input_kind='auto', tracker_params_file=None, tracker_overrides=None, figures=True,
+           storage='mcap', progress=False, on_message=None):
+    """Replay ``bag`` and write the outputs into ``output``; return the summary dict.
+
+    Everything is written into a temporary sibling directory renamed to ``output`` at the
+    end; on any exception (KeyboardInterrupt included) nothing is left behind.
+    """
+    out = Path(os.path.abspath(os.fspath(output)))
+    _check_output(out, overwrite)
+    params = estimator_params(params_file)
+    res = replay_bag(bag, params, remap, topics, input_kind, tracker_params_file,
+                     tracker_overrides, progress, on_message)
+    if not res.est:
+        raise BagError(f'bag {bag}: no estimate was produced ({res.counts} messages read, '
+                       f'dropped {res.dropped}: {res.reasons or "no reason recorded"})')
+    series = res.series()
+    summary = summarize(res, series)
+    summary['bag'] = os.path.abspath(os.fspath(bag))
+    summary['params_file'] = params_file or default_params_file()
+    summary['output'] = str(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial', dir=out.parent))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)
+        with BagWriter(tmp / 'estimates', storage=storage) as w:
+            w.add_topic(TOPICS['estimates'][0], TOPICS['estimates'][1])
+            for log_ns, cloud, _, _ in res.est:
+                w.write(TOPICS['estimates'][0], log_ns, cloud)
+        files = ['estimates/']
+        for i, s in sorted(series.items()):
+            _write_csv(tmp / f'line_{i}.csv', s)
+            files.append(f'line_{i}.csv')
+        if figures:
+            files += _figures(res, series, str(tmp))
+        summary['files'] = files + ['summary.md', 'summary.json']
+        table = format_table(summary)
+        (tmp / 'summary.md').write_text(table + '\n')
+        (tmp / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
+        old = None
+        if out.exists():
+            _check_output(out, overwrite)
+            old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
+                                        dir=out.parent))
+            os.rename(out, old / 'replaced')
+        try:
+            os.rename(tmp, out)
+        except BaseException:
+            if old is not None:
+                os.rename(old / 'replaced', out)
+            raise
+        finally:
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    summary['table'] = table
+    return summary
