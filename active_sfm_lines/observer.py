@@ -14,7 +14,7 @@ Integration between two measurements (t0, h0, twist0) and (t1, h1, twist1): RK4 
 longer than ``max_substep``, with h interpolated on the sphere (normalised linear
 interpolation) and the twist interpolated linearly at each stage time, so that the
 continuous-time observer sees inputs that change inside the interval rather than being held.
-H is evaluated at the start of each sub-step (it is a gain, not part of the model).
+H is evaluated at the sub-step boundaries, the midpoint stages use the start's (a gain).
 
 Switching: when another coordinate of h becomes larger than the eliminated one by a relative
 margin ``hysteresis``, the state is remapped (chi = E(h) chi_ab is kept) so that the estimate
@@ -168,12 +168,15 @@ class LineObserver:
 
         hh, cc = self.h_hat, self.chi_ab
         with np.errstate(over='ignore', invalid='ignore'):
+            f1 = self.rhs(*inputs(0.0))
             for i in range(n_sub):
                 s0, s1 = i / n_sub, (i + 1) / n_sub
                 sm = 0.5 * (s0 + s1)
-                f0 = self.rhs(*inputs(s0))
-                fm = self.rhs(*inputs(sm), H=f0.H)      # H: a gain, held over the sub-step
-                f1 = self.rhs(*inputs(s1), H=f0.H)
+                # the field at the end of a sub-step is the next one's start: built once, with
+                # its own H; H is a gain, held from the start over the sub-step's midpoint
+                f0 = f1
+                fm = self.rhs(*inputs(sm), H=f0.H)
+                f1 = self.rhs(*inputs(s1))
                 k1h, k1c = f0(hh, cc)
                 k2h, k2c = fm(hh + 0.5 * tau * k1h, cc + 0.5 * tau * k1c)
                 k3h, k3c = fm(hh + 0.5 * tau * k2h, cc + 0.5 * tau * k2c)
