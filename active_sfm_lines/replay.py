@@ -39,6 +39,7 @@ from . import metrics, msgs
 from .bagio import BagError, BagExistsError, BagReader, BagWriter
 from .base import Extrinsic
 from .estimator import Estimator
+from .estimator_messages import handle_normals, handle_odom
 from .geometry import line_error
 from .paths import config_file
 
@@ -159,9 +160,8 @@ def make_estimator(params):
 class NodeCore:
     """The estimator node's message handling, without rclpy: messages in, estimates out.
 
-    Mirrors ``EstimatorNode._on_odom`` / ``_on_normals``: frame checks, conversions with
-    :mod:`msgs`, the core calls; rejected input is counted (and the first reasons kept)
-    instead of logged.
+    Calls the same :mod:`estimator_messages` functions as ``EstimatorNode``; rejected input
+    is counted (and the first reasons kept) instead of logged.
     """
 
     def __init__(self, params):
@@ -180,31 +180,18 @@ class NodeCore:
     def on_odom(self, msg):
         """Handle a nav_msgs/Odometry; return (stamp, v, w) or None if dropped."""
         try:
-            if self.base_frame and msg.child_frame_id != self.base_frame:
-                raise ValueError(f"child_frame_id '{msg.child_frame_id}' is not "
-                                 f"'{self.base_frame}' (the twist must be in base_link)")
-            v, w = msgs.odom_twist(msg)
-            t = msgs.stamp_to_sec(msg.header.stamp)
-            self.core.add_odom(t, v, w)
+            return handle_odom(self.core, msg, self.base_frame)
         except ValueError as exc:
             self._drop('odometry', exc)
             return None
-        return t, v, w
 
     def on_normals(self, msg):
         """Handle a lines/normals PointCloud2; return (estimates cloud, t, result) or None."""
         try:
-            if self.camera_frame and msg.header.frame_id != self.camera_frame:
-                raise ValueError(f"frame_id '{msg.header.frame_id}' is not "
-                                 f"'{self.camera_frame}'")
-            ids, h = msgs.cloud_to_normals(msg)
-            t = msgs.stamp_to_sec(msg.header.stamp)
-            r = self.core.add_normals(t, ids, h)
-            est = msgs.estimates_to_cloud(msg.header, r['ids'], r['d'], r['h'], r['l'])
+            return handle_normals(self.core, msg, self.camera_frame)
         except ValueError as exc:
             self._drop('normals', exc)
             return None
-        return est, t, r
 
 
 # --------------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from .common import (declare, declare_extrinsic, NORMALS_QOS, OUT_QOS, result, r
                      SENSOR_QOS, warn_dropped)
 from .. import msgs
 from ..estimator import Estimator
+from ..estimator_messages import handle_normals, handle_odom
 
 #: parameters that can be changed at run time, with their ranges
 RANGES = {'alpha': (1e-3, 1e6), 'initial_depth': (0.05, 100.0), 'id_timeout': (0.01, 60.0),
@@ -107,23 +108,13 @@ class EstimatorNode(Node):
 
     def _on_odom(self, msg):
         try:
-            if self.base_frame and msg.child_frame_id != self.base_frame:
-                raise ValueError(f"child_frame_id '{msg.child_frame_id}' is not "
-                                 f"'{self.base_frame}' (the twist must be in base_link)")
-            v, w = msgs.odom_twist(msg)
-            self.core.add_odom(msgs.stamp_to_sec(msg.header.stamp), v, w)
+            handle_odom(self.core, msg, self.base_frame)
         except ValueError as exc:
             self._drop('odometry', exc)
 
     def _on_normals(self, msg):
         try:
-            if self.camera_frame and msg.header.frame_id != self.camera_frame:
-                raise ValueError(f"frame_id '{msg.header.frame_id}' is not "
-                                 f"'{self.camera_frame}'")
-            ids, h = msgs.cloud_to_normals(msg)
-            t = msgs.stamp_to_sec(msg.header.stamp)
-            r = self.core.add_normals(t, ids, h)
-            est = msgs.estimates_to_cloud(msg.header, r['ids'], r['d'], r['h'], r['l'])
+            est, t, r = handle_normals(self.core, msg, self.camera_frame)
             aux = self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period)
             if aux:
                 markers = msgs.lines_to_markers(msg.header, r['ids'], r['d'], r['h'], r['l'],
