@@ -102,6 +102,28 @@ def _node_section(doc, node):
     return out
 
 
+def _apply_file_and_overrides(p, params_file, node, overrides, what):
+    """Update the defaults ``p`` from the file's sections for ``node``, then ``overrides``.
+
+    ``params_file`` None: the package's config/<node>.yaml; '' or False: no file. Keys the
+    node does not declare are ignored in the file (as rcl does) and refused in overrides.
+    """
+    if params_file is None:
+        params_file = default_params_file(node)
+    if params_file:
+        try:
+            with open(params_file) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'cannot read parameter file {params_file}: '
+                             f'{" ".join(str(exc).split())}') from None
+        p.update({k: v for k, v in _node_section(doc, node).items() if k in p})
+    for k, v in (overrides or {}).items():
+        if k not in p:
+            raise ValueError(f'unknown {what} parameter {k!r}')
+        p[k] = v
+
+
 def estimator_params(params_file=None, overrides=None, node='estimator'):
     """Estimator node parameters from a ROS 2 YAML parameter file, as the node would get them.
 
@@ -112,22 +134,7 @@ def estimator_params(params_file=None, overrides=None, node='estimator'):
     :raises ValueError: unreadable file, wrong types, or a value out of its range.
     """
     p = {k: v for k, (v, _) in _PARAMS.items()}
-    if params_file is None:
-        params_file = default_params_file(node)
-    if params_file:
-        try:
-            with open(params_file) as f:
-                doc = yaml.safe_load(f) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f'cannot read parameter file {params_file}: '
-                             f'{" ".join(str(exc).split())}') from None
-        for k, v in _node_section(doc, node).items():
-            if k in p:
-                p[k] = v
-    for k, v in (overrides or {}).items():
-        if k not in p:
-            raise ValueError(f'unknown estimator parameter {k!r}')
-        p[k] = v
+    _apply_file_and_overrides(p, params_file, node, overrides, 'estimator')
     for k, (default, rng) in _PARAMS.items():
         v = p[k]
         if isinstance(default, float):
@@ -439,22 +446,7 @@ def tracker_params(params_file=None, overrides=None):
     from .tracker import TrackerParams
     d = TrackerParams()
     p = {k: (getattr(d, k) if hasattr(d, k) else v) for k, (v, _) in _TRACKER_PARAMS.items()}
-    if params_file is None:
-        params_file = default_params_file('line_tracker')
-    if params_file:
-        try:
-            with open(params_file) as f:
-                doc = yaml.safe_load(f) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f'cannot read parameter file {params_file}: '
-                             f'{" ".join(str(exc).split())}') from None
-        for k, v in _node_section(doc, 'line_tracker').items():
-            if k in p:
-                p[k] = v
-    for k, v in (overrides or {}).items():
-        if k not in p:
-            raise ValueError(f'unknown line_tracker parameter {k!r}')
-        p[k] = v
+    _apply_file_and_overrides(p, params_file, 'line_tracker', overrides, 'line_tracker')
     for k, (_, rng) in _TRACKER_PARAMS.items():
         v = p[k]
         if rng is not None:
