@@ -120,7 +120,7 @@ def cmd_demo(a):
     from .demo import run_demo
     if not a.duration > 0:
         raise ValueError('--duration must be > 0')
-    s, paths = run_demo(a.duration, a.lines, a.seed, a.output)
+    s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -149,6 +149,9 @@ def main(argv=None):
     p.add_argument('--duration', type=float, default=10.0, help='run time, s (10)')
     p.add_argument('--seed', type=int, default=0, help='sim_base random seed (0)')
     p.add_argument('--output', default='out/demo', help='figure directory')
+    p.add_argument('--measurements', choices=('normals', 'image'), default='normals',
+                   help="'normals' (default): sim_base publishes the normals; 'image': "
+                        'sim_base renders camera images and the line_tracker node tracks them')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo)
     a = ap.parse_args(argv)

@@ -1,6 +1,7 @@
 """``active-sfm-lines demo``: the closed loop over DDS with the simulated base, and its figures.
 
-Starts sim_base, estimator and controller (config/*.yaml) in one process over real rclpy and
+Starts sim_base, estimator and controller (config/*.yaml; with ``--measurements image`` also
+line_tracker) in one process over real rclpy and
 Fast DDS, runs for ``duration`` seconds of wall time, and evaluates the estimates against
 ground_truth/lines with the definitions of :mod:`.metrics`.
 """
@@ -104,10 +105,15 @@ def _save(fig, path):
     return path
 
 
-def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo'):
-    """Run the loop, write the figures; return (summary dict, figure paths)."""
+def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals'):
+    """Run the loop, write the figures; return (summary dict, figure paths).
+
+    ``measurements``: 'normals' (sim_base publishes them) or 'image' (sim_base renders
+    images, the line_tracker node tracks them).
+    """
     from .nodes.loop import run_loop
-    rec = run_loop(duration, sim={'n_lines': int(n_lines), 'seed': int(seed)})
+    rec = run_loop(duration, sim={'n_lines': int(n_lines), 'seed': int(seed)},
+                   measurements=measurements)
     errs = rec.errors()
     if not errs:
         raise ValueError('no estimate matched the ground truth: did the nodes start?')
@@ -118,6 +124,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo'):
     cmd = np.array(rec.cmd) if rec.cmd else np.zeros((0, 4))
     summary = {'lines': metrics.lines_summary(ids, final, conv), 'seed': int(seed),
                'n_lines': int(n_lines), 'duration': float(duration),
+               'measurements': measurements,
                'messages': {'ground_truth': len(rec.truth), 'estimates': len(rec.est),
                             'cmd_vel': len(rec.cmd), 'odom': len(rec.odom)},
                'max_speed': float(np.linalg.norm(cmd[:, 1:3], axis=1).max()) if len(cmd)

@@ -9,6 +9,13 @@ integrated exactly on SE(3) (T <- T exp(xi dt), the twist held over sub-steps of
 ``odom_noise`` on each component; the normals are the exact ones in the camera optical
 frame rotated by a random tangent angle of std ``normal_noise`` (rad). One numpy Generator
 seeded with ``seed`` drives all noise, so runs with the same call sequence repeat.
+
+Image mode (:class:`CameraModel`, :meth:`SimWorld.segments_cam`, :meth:`SimWorld.render`):
+the world lines are cut into segments of finite length (``segment_length``, centred near the
+camera axis, see :data:`SEGMENT_OFFSETS`) so that a tracker sees their extremities, and are
+rendered by :func:`active_sfm_lines.render.render_lines` with a pinhole + plumb_bob camera,
+noise and blur from a separate generator (seeded from ``seed``), so the normals-mode noise
+sequence is unchanged.
 """
 
 import numpy as np
@@ -18,21 +25,74 @@ from .geometry import (binormalized_from_euclidean, check_finite, se3_exp, trans
                        yaw_matrix)
 from .simulation import board_lines, perturb_normals
 
+#: Offsets (m) of the segment centres along each board line (vertical, horizontal,
+#: diagonal) from the point nearest to the camera axis at ``distance``: chosen so that the
+#: three 0.8 m segments neither cross nor touch in the image of the default camera.
+SEGMENT_OFFSETS = (-0.1, 0.0, -0.2)
+#: Default camera of the image mode: 640x480, f = 600 px, principal point at the centre.
+DEFAULT_K = ((600.0, 0.0, 320.0), (0.0, 600.0, 240.0), (0.0, 0.0, 1.0))
+
+
+class CameraModel:
+    """Pinhole + plumb_bob camera of the image mode, with its image defects."""
+
+    def __init__(self, K=DEFAULT_K, D=None, size=(640, 480), noise_sigma=5.0, blur_px=1.0,
+                 texture_seed=0):
+        """Validate and store intrinsics K (3x3), distortion D (k1 k2 p1 p2 [k3]), (w, h)."""
+        from .tracker import check_camera, check_camera_image
+        self.K, self.D = check_camera(K, D)
+        w, h = (int(v) for v in size)
+        if w < 8 or h < 8:
+            raise ValueError(f'image size must be at least 8x8, got {size}')
+        check_camera_image(self.K, (h, w))
+        for name, v in (('noise_sigma', noise_sigma), ('blur_px', blur_px)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f'{name} must be finite and >= 0, got {v}')
+        self.size = (w, h)
+        self.noise_sigma, self.blur_px = float(noise_sigma), float(blur_px)
+        self.texture_seed = int(texture_seed)
+
 
 #: Largest accepted command component (m/s, rad/s): the simulated base's actuator limit.
 MAX_COMMAND = 10.0
+
+
+class Occluder:
+    """A rectangle (x0, y0, x1, y1) in pixels drawn over the image during [t_start, t_end)."""
+
+    def __init__(self, rect, window=(0.0, np.inf)):
+        """Validate; ``window`` = (t_start, t_end) in world seconds."""
+        rect = np.asarray(rect, float).ravel()
+        window = np.asarray(window, float).ravel()
+        if rect.shape != (4,) or not np.all(np.isfinite(rect)):
+            raise ValueError(f'occluder rectangle must be 4 finite numbers, got {rect}')
+        if rect[2] <= rect[0] or rect[3] <= rect[1]:
+            raise ValueError(f'occluder rectangle needs x1 > x0 and y1 > y0, got {rect}')
+        if window.shape != (2,) or np.isnan(window).any() or window[1] <= window[0]:
+            raise ValueError(f'occluder window must be (t_start, t_end), t_end > t_start, '
+                             f'got {window}')
+        self.rect, self.window = tuple(rect.tolist()), (float(window[0]), float(window[1]))
+
+    def at(self, t):
+        """Return the rectangle if the occluder is shown at world time t, else None."""
+        return self.rect if self.window[0] <= t < self.window[1] else None
 
 
 class SimWorld:
     """Simulated base, camera and world lines (world frame = odom = initial base_link)."""
 
     def __init__(self, extrinsic=None, n_lines=3, distance=1.5, lag=0.1, start_delay=0.0,
-                 odom_noise=0.02, normal_noise=2e-4, seed=0, max_step=0.005):
-        """Create the world; ``n_lines`` of the board lines (1..3) ``distance`` m ahead."""
+                 odom_noise=0.02, normal_noise=2e-4, seed=0, max_step=0.005,
+                 segment_length=0.8):
+        """Create the world; ``n_lines`` of the board lines (1..3) ``distance`` m ahead.
+
+        ``segment_length`` (m) is the length of the segments drawn in image mode.
+        """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         if n_lines not in (1, 2, 3):
             raise ValueError(f'n_lines must be 1, 2 or 3, got {n_lines}')
-        for name, v in (('distance', distance), ('max_step', max_step)):
+        for name, v in (('distance', distance), ('max_step', max_step),
+                        ('segment_length', segment_length)):
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {v}')
         for name, v in (('lag', lag), ('start_delay', start_delay), ('odom_noise', odom_noise),
@@ -46,6 +106,14 @@ class SimWorld:
         self.odom_noise, self.normal_noise = float(odom_noise), float(normal_noise)
         self.max_step = float(max_step)
         self.rng = np.random.default_rng(seed)
+        # image noise has its own stream, so the normals-mode sequence does not change
+        self.image_rng = np.random.default_rng([int(seed), 1])
+        p_ref = np.array([distance, 0.0, self.extrinsic.t[2]])
+        p0 = np.cross(self.d_w, self.n_w)           # |d| = 1: point nearest to the origin
+        t = (p_ref - p0) @ self.d_w.T
+        c = p0 + (np.diag(t) + np.array(SEGMENT_OFFSETS[:n_lines]))[:, None] * self.d_w
+        half = 0.5 * float(segment_length) * self.d_w
+        self.segments_w = np.stack([c - half, c + half], 1)      # (N, 2, 3) in odom
         self.t = 0.0
         self.R = np.eye(3)                 # base_link in odom
         self.p = np.zeros(3)
@@ -117,6 +185,27 @@ class SimWorld:
         """Return the measured normals: ids and h (N, 3), with angular noise ``normal_noise``."""
         ids, _, _, h = self.true_lines()
         return ids, perturb_normals(self.rng, h, self.normal_noise)
+
+    def segments_cam(self):
+        """Image-mode segments in the camera optical frame: (N, 2, 3) endpoints (m)."""
+        Rwc, twc = self.camera_pose()
+        return (self.segments_w - twc) @ Rwc
+
+    def image_endpoints(self, camera):
+        """Raw-pixel endpoints (N, 2, 2) of the segments seen by ``camera`` (CameraModel).
+
+        Useful to initialise a tracker on the segments (ids in the order of ``ids``).
+        """
+        from .render import project_points
+        return project_points(self.segments_cam(), camera.K, camera.D)
+
+    def render(self, camera, occluder=None):
+        """Render the segments as a uint8 (h, w) image with ``camera``'s noise and blur."""
+        from .render import render_lines
+        return render_lines(self.segments_cam(), camera.K, camera.D, camera.size,
+                            rng=self.image_rng, noise_sigma=camera.noise_sigma,
+                            blur_px=camera.blur_px, occluder=occluder,
+                            texture_seed=camera.texture_seed)
 
     def world_lines(self):
         """World lines (d, n) in odom."""

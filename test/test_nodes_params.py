@@ -1,4 +1,4 @@
-"""Node interfaces: every parameter documented and ranged, runtime changes, line_tracker stub."""
+"""Node interfaces: every parameter documented and ranged, runtime changes, tracker topics."""
 
 from rcl_interfaces.msg import ParameterType
 import pytest
@@ -61,7 +61,7 @@ def test_runtime_changes_applied_or_refused_with_reason(ctx):
         ctl.destroy_node()
 
 
-def test_line_tracker_stub_interface(ctx):
+def test_line_tracker_topics(ctx):
     node = LineTrackerNode(context=ctx)
     try:
         subs = {s.topic_name for s in node.subscriptions}

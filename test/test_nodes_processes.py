@@ -75,7 +75,7 @@ class Probe(Node):
         self.cmd = []
         self.truth, self.est = {}, {}
         self.status = []
-        self.create_subscription(Twist, 'cmd_vel', self._cmd, SENSOR_QOS)
+        self.create_subscription(Twist, 'cmd_vel', self._cmd, OUT_QOS)   # reliable, as a base
         self.create_subscription(Odometry, 'odom', lambda m: self._count('odom'), SENSOR_QOS)
         self.create_subscription(PointCloud2, 'lines/normals', lambda m: self._count('normals'),
                                  SENSOR_QOS)

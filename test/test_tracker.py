@@ -6,6 +6,8 @@ import pytest
 
 from active_sfm_lines.render import (demo_sequence, project_points, render_lines,
                                      true_normals)
+from active_sfm_lines.controller import Controller
+from active_sfm_lines.sim_world import CameraModel, Occluder, SimWorld
 from active_sfm_lines.tracker import (Camera, LineTracker, MovingEdgeLine, normal_from_points,
                                       TrackerParams)
 
@@ -266,3 +268,122 @@ def test_bad_input_raises_value_error():
         tr.initialize(np.zeros((480, 640), np.uint8), endpoints=np.zeros((3, 4)))
     with pytest.raises(ValueError, match="profile must be 'bar' or 'edge'"):
         TrackerParams(profile='ridge')
+
+
+# ----------------------------------------------------------------------------- demo motion
+# The tracker on images rendered along the demo's closed-loop motion (no DDS).
+#
+# SimWorld (default world, 0.8 m segments, 640x480 camera f = 600 px) is driven by the
+# controller core with config/controller.yaml gains from the true normals and depths at 50 Hz;
+# frames are rendered at 30 Hz with noise sigma 5 and 1 px blur, and the horizontal line is
+# hidden by an occluder for 0.5 s. The tracker starts from the projected endpoints (id i =
+# line i), as the demo's line_tracker node does.
+
+SIM_DURATION = 10.0
+SIM_HIDE = (2.0, 2.5)            # s: 0.5 s = 15 frames at 30 Hz
+SIM_HIDDEN_LINE = 1              # the horizontal line
+SIM_STEP = 1.0 / 150.0           # 50 Hz control every 3 steps, 30 Hz frames every 5
+
+
+def _demo_motion():
+    """Closed-loop motion: (t, camera-frame segments) at every frame time."""
+    w = SimWorld(n_lines=3, odom_noise=0.02)
+    c = Controller(sigma_des=(0.3, 0.6), speed_max=0.5, accel_max=1.0, wz_max=0.5,
+                   wz_accel_max=2.0, start_speed=0.2)
+    out = []
+    for k in range(int(round(SIM_DURATION / SIM_STEP)) + 1):
+        t = k * SIM_STEP
+        w.advance(t)
+        if k % 3 == 0:
+            ids, d, l, h = w.true_lines()
+            c.set_normals(t, ids, h)
+            c.set_estimates(t, t, ids, d / l[:, None])
+            c.set_odom(t)
+            w.set_command(c.step(t)['u'])
+        if k % 5 == 0:
+            out.append((t, w.segments_cam()))
+    return w, out
+
+
+def _visible_px(seg, cam, margin=5.0):
+    """Length (px) of the segment's image inside the image, ``margin`` px from the border."""
+    p = project_points(seg[0] + np.linspace(0, 1, 201)[:, None] * (seg[1] - seg[0]), cam.K)
+    w, h = cam.size
+    inside = ((p[:, 0] > margin) & (p[:, 0] < w - margin) & (p[:, 1] > margin)
+              & (p[:, 1] < h - margin))
+    return inside.mean() * np.linalg.norm(p[-1] - p[0])
+
+
+def _angles(h_est, h_true):
+    return np.arccos(np.clip(np.abs(np.asarray(h_est) @ np.asarray(h_true).T), 0.0, 1.0))
+
+
+@pytest.fixture(scope='module')
+def sim_run():
+    world, frames = _demo_motion()
+    cam = CameraModel()              # the sim_base defaults: noise 5, blur 1 px
+    # occluder: the hidden line's extent over the window plus 15 px
+    pts = np.concatenate([project_points(s[SIM_HIDDEN_LINE], cam.K) for t, s in frames
+                          if SIM_HIDE[0] <= t < SIM_HIDE[1]])
+    rect = (*(pts.min(0) - 15.0), *(pts.max(0) + 15.0))
+    occ = Occluder(rect, SIM_HIDE)
+    rng = np.random.default_rng(3)
+    images = [render_lines(s, cam.K, cam.D, cam.size, rng, cam.noise_sigma, cam.blur_px,
+                           occluder=occ.at(t)) for t, s in frames]
+    tr = LineTracker(cam.K, cam.D)
+    ids = tr.initialize(images[0], endpoints=project_points(frames[0][1], cam.K))
+    outs = [tr.update(img) for img in images]
+    return frames, outs, ids, rect, cam
+
+
+def test_demo_motion_moves_the_lines(sim_run):
+    frames, _, _, rect, cam = sim_run
+    shift = [np.linalg.norm(project_points(s, cam.K) - project_points(frames[0][1], cam.K),
+                            axis=-1).max() for _, s in frames]
+    assert max(shift) > 30.0, 'the lines hardly moved in the image'
+    # the occluder covers no point of the other lines during the window
+    x0, y0, x1, y1 = rect
+    for t, s in frames:
+        if SIM_HIDE[0] <= t < SIM_HIDE[1]:
+            for j in set(range(3)) - {SIM_HIDDEN_LINE}:
+                p = project_points(s[j, 0] + np.linspace(0, 1, 50)[:, None]
+                                   * (s[j, 1] - s[j, 0]), cam.K)
+                assert not np.any((p[:, 0] > x0) & (p[:, 0] < x1)
+                                  & (p[:, 1] > y0) & (p[:, 1] < y1))
+
+
+def test_demo_motion_accuracy_no_id_swaps_and_reacquisition(sim_run):
+    frames, outs, ids, _, cam = sim_run
+    assert ids == [0, 1, 2]
+    err, swaps = [], 0
+    for (t, s), out in zip(frames, outs):
+        a = _angles(out.normals, true_normals(s))
+        for i, ai in zip(out.ids, a):
+            err.append(ai[i])
+            swaps += int(ai.argmin() != i)
+    err = np.array(err)
+    med, p95 = np.median(err), np.percentile(err, 95)
+    print(f'{len(frames)} frames, {len(err)} line measurements: median angle {med:.2e} rad, '
+          f'95 % {p95:.2e} rad, max {err.max():.2e} rad')
+    assert med <= 1e-3, f'median angle {med:.2e} rad'
+    assert swaps == 0
+    # every line tracked outside the window; the hidden one absent inside, back afterwards
+    hidden = [f for f, (t, _) in enumerate(frames) if SIM_HIDE[0] <= t < SIM_HIDE[1]]
+    assert len(hidden) == 15
+    for f, out in enumerate(outs):
+        if f in hidden:
+            assert SIM_HIDDEN_LINE not in out.ids, f'hidden line reported at frame {f}'
+            assert len(out.ids) == 2
+    back = [f for f in range(hidden[-1] + 1, len(outs)) if SIM_HIDDEN_LINE in outs[f].ids]
+    assert back and back[0] <= hidden[-1] + 3, 'not re-acquired within 3 frames'
+    # outside the window a line may only be missing once it has (nearly) left the image:
+    # the demo's motion takes the diagonal line out of the field of view after ~8 s
+    missing = [(f, j, _visible_px(frames[f][1][j], cam)) for f in range(len(outs))
+               for j in sorted(set(range(3)) - set(outs[f].ids.tolist()))
+               if not (f in hidden and j == SIM_HIDDEN_LINE)]
+    print(f're-acquired {back[0] - hidden[-1]} frame(s) after the window; '
+          f'{len(missing)} (frame, line) missing outside it, most visible '
+          f'{max([m[2] for m in missing], default=0):.0f} px (first at frame '
+          f'{min([m[0] for m in missing], default=-1)})')
+    assert all(v < 80.0 for _, _, v in missing), missing
+    assert set(np.concatenate([o.ids for o in outs]).tolist()) == {0, 1, 2}   # no new ids

@@ -10,6 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
@@ -162,6 +163,8 @@ class ControllerNode(Node):
         """Publish a zero command before the node goes away."""
         try:
             self.publish(np.zeros(3))
+            # the process exits right after: wait (bounded) until subscribers acknowledged it
+            self.pub_cmd.wait_for_all_acked(Duration(seconds=0.5))
         except Exception:   # noqa: B902  the context may already be gone
             pass
 

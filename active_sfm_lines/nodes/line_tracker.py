@@ -1,16 +1,41 @@
-"""line_tracker node (stub): will turn camera images into ``lines/normals``.
+"""line_tracker node: camera images -> ``lines/normals`` with the moving-edges tracker.
 
-The image processing (moving edges, :mod:`active_sfm_lines.tracker`) is wired in by the next
-issue. For now the node declares its interface -- it subscribes ``camera/image_raw`` and
-``camera/camera_info`` with sensor-data QoS and advertises ``lines/normals`` -- and logs
-(throttled) that it awaits the tracker integration; in simulation ``sim_base`` publishes the
-normals itself.
+Subscribes ``camera/image_raw`` (sensor-data QoS; mono8, bgr8, rgb8, mono16) and
+``camera/camera_info``; publishes ``lines/normals`` (one point per tracked line, unit normal
+h in the camera optical frame and the persistent track id; header = the image's header,
+``camera_frame`` if the image has no frame_id) and, with ``debug_image``, an annotated bgr8
+image (sites, segment, id) on ``lines/debug_image``.
+
+The tracker (:class:`active_sfm_lines.tracker.LineTracker`) starts on the first image that
+has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
+is set (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them (id i
+= i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
+tracker starts again with new ids (ids are never reused). A changed camera_info restarts it.
+
+Bad input is dropped with a throttled warning, never a crash: unsupported encodings, an
+image whose size differs from camera_info, images before any camera_info, duplicate or
+out-of-order stamps, an invalid camera_info.
 """
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+import cv2
+import numpy as np
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import Header
 
-from .common import declare, OUT_QOS, run, SENSOR_QOS
+from .common import declare, OUT_QOS, run, SENSOR_QOS, warn_dropped
+from .. import msgs
+from ..tracker import check_camera, check_camera_image, LineTracker, TrackerParams
+
+
+class _Dropped(ValueError):
+    """A dropped image, with the kind of problem (each kind is throttled on its own)."""
+
+    def __init__(self, kind, message):
+        super().__init__(message)
+        self.kind = kind
 
 
 class LineTrackerNode(Node):
@@ -18,21 +43,144 @@ class LineTrackerNode(Node):
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
         super().__init__('line_tracker', **kwargs)
+        ro = {'read_only': True}
         self.camera_frame = declare(self, 'camera_frame', 'camera_optical_frame',
-                                    'frame_id of the published normals (camera optical frame)',
-                                    read_only=True)
+                                    'frame_id of the normals when the image has none', **ro)
+        self.n_lines = declare(self, 'n_lines', 3, 'lines to initialise from LSD (longest)',
+                               1, 50, **ro)
+        # declared by type, without a default: an empty list default would be a byte array
+        desc = ParameterDescriptor(
+            description='initial endpoints x0 y0 x1 y1 per line (raw px, flat list); unset or '
+                        'empty: the n_lines longest LSD segments',
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=True)
+        ends = self.declare_parameter('endpoints', Parameter.Type.DOUBLE_ARRAY, desc).value
+        ends = [] if ends is None else list(ends)
+        if len(ends) % 4 or not np.all(np.isfinite(ends)):
+            raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
+        self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if len(ends) else None
+        d = TrackerParams()
+        self.params = TrackerParams(
+            sample_step=declare(self, 'sample_step', d.sample_step,
+                                'site spacing along a line (px)', 1.0, 100.0, **ro),
+            search_range=declare(self, 'search_range', d.search_range,
+                                 'search +- this many px along the normal', 1, 50, **ro),
+            threshold=declare(self, 'threshold', d.threshold,
+                              'minimum contrast of a site (grey levels)', 0.1, 255.0, **ro),
+            profile=declare(self, 'profile', d.profile,
+                            "'bar' (thin line) or 'edge' (step edge)", **ro),
+            bar_width=declare(self, 'bar_width', d.bar_width, 'bar width (px)', 1.0, 30.0,
+                              **ro),
+            min_sites=declare(self, 'min_sites', d.min_sites,
+                              'a line with fewer inlier sites is lost', 2, 1000, **ro),
+            max_lost_frames=declare(self, 'max_lost_frames', d.max_lost_frames,
+                                    'forget a track lost for this many frames', 1, 100000,
+                                    **ro))
+        self.debug = declare(self, 'debug_image', False,
+                             'publish an annotated image on lines/debug_image', **ro)
         self.pub = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
+        self.pub_debug = (self.create_publisher(Image, 'lines/debug_image', OUT_QOS)
+                          if self.debug else None)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR_QOS)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, SENSOR_QOS)
-        self.get_logger().info('line_tracker stub: awaiting the image pipeline (next issue); '
-                               'sim_base publishes lines/normals in simulation')
-
-    def _on_image(self, msg):
-        self.get_logger().warn('line_tracker is a stub: image ignored, no normals published',
-                               throttle_duration_sec=2.0)
+        self.camera = None          # (K, D, (w, h)) of the latest valid camera_info
+        self.tracker = None
+        self.next_id = 0
+        self.last_stamp = None
+        self.n_published = 0
+        self.get_logger().info('line_tracker ready: ' + (
+            f'{len(self.endpoints)} line(s) from endpoints' if self.endpoints is not None
+            else f'{self.n_lines} longest LSD line(s)'))
 
     def _on_info(self, msg):
-        pass
+        try:
+            K, D, size = msgs.camera_info_to_kd(msg)
+            if self.camera is not None and size == self.camera[2] \
+                    and np.array_equal(K, self.camera[0]) and np.array_equal(D, self.camera[1]):
+                return                                           # unchanged (the usual case)
+            check_camera(K, D)
+            check_camera_image(K, (size[1], size[0]))
+        except ValueError as exc:
+            warn_dropped(self, 'camera_info', exc)
+            return
+        if self.camera is not None:
+            self.get_logger().warn('camera_info changed: the tracker restarts (new ids)')
+            self._drop_tracker()
+        self.camera = (K, D, size)
+
+    def _drop_tracker(self):
+        if self.tracker is not None:
+            self.next_id = max(self.next_id, self.tracker._next_id)
+        self.tracker = None
+
+    def _on_image(self, msg):
+        try:
+            self._process(msg)
+        except _Dropped as exc:
+            warn_dropped(self, f'{exc.kind} image', exc)
+        except (ValueError, cv2.error) as exc:
+            warn_dropped(self, 'image', exc)
+
+    def _process(self, msg):
+        if self.camera is None:
+            raise _Dropped('uncalibrated', 'no valid camera_info received yet on '
+                           'camera/camera_info')
+        K, D, (w, h) = self.camera
+        if (msg.width, msg.height) != (w, h):
+            raise _Dropped('wrong_size', f'image size {msg.width}x{msg.height} does not '
+                           f'match camera_info {w}x{h}')
+        stamp = msgs.stamp_to_sec(msg.header.stamp)
+        if self.last_stamp is not None and stamp <= self.last_stamp:
+            raise _Dropped('stamp', f'stamp {stamp:.9f} not after the previous '
+                           f'{self.last_stamp:.9f}')
+        gray = msgs.image_to_gray(msg)
+        if gray.shape != (h, w):
+            raise ValueError(f'image shape {gray.shape} does not match camera_info')
+        self.last_stamp = stamp
+        if self.tracker is not None and not self.tracker.lines:
+            self.get_logger().warn('every track was lost and forgotten: re-initialising')
+            self._drop_tracker()
+        if self.tracker is None:
+            tr = LineTracker(K, D, self.params, image_size=(w, h))
+            tr._next_id = self.next_id
+            try:
+                ids = tr.initialize(gray, self.n_lines, self.endpoints)
+            except ValueError as exc:
+                raise _Dropped('initialisation', f'initialisation failed ({exc}); retrying '
+                               'on the next image') from None
+            if not ids:
+                raise _Dropped('initialisation', 'initialisation found no line; retrying on '
+                               'the next image')
+            self.tracker = tr
+            self.get_logger().info(f'tracking {len(ids)} line(s), ids {ids}')
+        out = self.tracker.update(gray)
+        for i in out.reacquired_ids:
+            self.get_logger().info(f'line {i} re-acquired')
+        header = Header(stamp=msg.header.stamp,
+                        frame_id=msg.header.frame_id or self.camera_frame)
+        good = np.all(np.isfinite(out.normals), axis=1) if len(out.ids) else []
+        if len(out.ids) and np.any(good):
+            self.pub.publish(msgs.normals_to_cloud(header, out.ids[good].astype(np.uint32),
+                                                   out.normals[good]))
+            self.n_published += 1
+        if self.pub_debug is not None:
+            self.pub_debug.publish(self._debug_image(header, gray, out))
+
+    def _debug_image(self, header, gray, out):
+        """bgr8 image: inlier sites (green), segment (red) and id of each tracked line."""
+        img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+        for i in out.ids:
+            ln = self.tracker.lines[int(i)]
+            for x, y in np.asarray(ln.sites_px, float).reshape(-1, 2):
+                cv2.circle(img, (int(round(x)), int(round(y))), 2, (0, 255, 0), -1)
+            a, b = np.asarray(ln.endpoints_px, float)
+            cv2.line(img, tuple(int(v) for v in a.round()), tuple(int(v) for v in b.round()),
+                     (0, 0, 255), 1, cv2.LINE_AA)
+            cv2.putText(img, str(int(i)), tuple(int(v) + 5 for v in (0.5 * (a + b)).round()),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
+        m = Image(header=header, height=img.shape[0], width=img.shape[1], encoding='bgr8',
+                  is_bigendian=0, step=3 * img.shape[1])
+        m.data = img.tobytes()
+        return m
 
 
 def main(args=None):

@@ -4,6 +4,11 @@ The nodes talk over DDS exactly as separate processes would (one executor, one c
 the recorder subscribes to what an evaluation needs and matches estimates with the ground
 truth by stamp (the estimator copies the normals' stamp, sim_base publishes the truth with
 the same stamp). Used by ``active-sfm-lines demo`` and the closed-loop tests.
+
+``measurements='image'``: sim_base renders camera images instead of publishing normals and a
+line_tracker node turns them into ``lines/normals`` (sim_base -> line_tracker -> estimator ->
+controller -> sim_base). The tracker is initialised on the projected segment endpoints of
+the initial pose (as the paper clicked them), so its id i is the simulated line i.
 """
 
 from dataclasses import dataclass, field
@@ -22,6 +27,7 @@ from sensor_msgs.msg import PointCloud2
 from .common import OUT_QOS, SENSOR_QOS
 from .controller import ControllerNode
 from .estimator import EstimatorNode
+from .line_tracker import LineTrackerNode
 from .sim_base import SimBaseNode
 from .. import msgs
 from ..geometry import line_error
@@ -106,18 +112,25 @@ def _overrides(d):
 
 
 def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_config=True,
-             extra_nodes=(), on_spin=None):
+             extra_nodes=(), on_spin=None, measurements='normals', tracker=None):
     """Run the closed loop for ``duration`` seconds of wall time; return the Record.
 
-    ``sim``, ``estimator``, ``controller``: parameter overrides (dicts) on top of the YAML
-    files in config/ (unless ``use_config`` is false). ``extra_nodes``: callables
+    ``sim``, ``estimator``, ``controller``, ``tracker``: parameter overrides (dicts) on top
+    of the YAML files in config/ (unless ``use_config`` is false). ``measurements``:
+    'normals' (sim_base publishes them) or 'image' (sim_base renders images, a line_tracker
+    node tracks them). ``extra_nodes``: callables
     ``f(context) -> Node`` added to the executor. ``on_spin(t, nodes)`` is called after
     every spin_once with the elapsed time.
     """
+    if measurements not in ('normals', 'image'):
+        raise ValueError(f"measurements must be 'normals' or 'image', got {measurements!r}")
+    image = measurements == 'image'
+    if image:
+        sim = dict(sim or {}, measurements='image')
     ctx = rclpy.Context()
     args = ['--ros-args']
     if use_config:
-        for n in ('sim_base', 'estimator', 'controller'):
+        for n in ('sim_base', 'estimator', 'controller') + (('line_tracker',) if image else ()):
             args += ['--params-file', config_file(n)]
     rclpy.init(args=args, context=ctx)
     nodes = []
@@ -128,6 +141,12 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
                  SimBaseNode(context=ctx, parameter_overrides=_overrides(sim)),
                  EstimatorNode(context=ctx, parameter_overrides=_overrides(estimator)),
                  ControllerNode(context=ctx, parameter_overrides=_overrides(controller))]
+        if image:
+            sim_node = nodes[1]
+            ends = sim_node.world.image_endpoints(sim_node.camera)
+            trk = dict({'endpoints': [float(v) for v in ends.ravel()],
+                        'n_lines': len(ends)}, **(tracker or {}))
+            nodes.append(LineTrackerNode(context=ctx, parameter_overrides=_overrides(trk)))
         nodes += [f(ctx) for f in extra_nodes]
         for n in nodes:
             executor.add_node(n)

@@ -5,19 +5,26 @@ Subscribes ``cmd_vel`` (Twist, or TwistStamped if ``stamped``); publishes ``odom
 (camera optical frame, angular noise), ``ground_truth/lines`` (same stamps as the normals)
 and ``lines/markers`` (true lines). The world is :class:`active_sfm_lines.sim_world.SimWorld`,
 advanced to the node clock at every callback, so use_sim_time works.
+
+With ``measurements: image`` it publishes no normals: it renders the world lines (segments
+of ``segment_length``) at ``image_rate`` on ``camera/image_raw`` (mono8, 640x480 by default,
+intrinsics ``camera_k``, distortion ``camera_d``, noise ``image_noise``, blur ``image_blur``,
+optional occluder ``occluder_rect`` during ``occluder_window``) with ``camera/camera_info``
+of the same stamp, and ``ground_truth/lines`` with that stamp too; a line_tracker turns the
+images into ``lines/normals``.
 """
 
 from geometry_msgs.msg import Quaternion, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from .common import declare, declare_extrinsic, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from .. import msgs
-from ..sim_world import SimWorld
+from ..sim_world import CameraModel, Occluder, SimWorld
 
 
 class SimBaseNode(Node):
@@ -42,7 +49,34 @@ class SimBaseNode(Node):
             'normal_noise': declare(self, 'normal_noise', 2e-4,
                                     'angular noise (std, rad) on the normals', 0.0, 0.1, **ro),
             'seed': declare(self, 'seed', 0, 'random seed', 0, 2 ** 31 - 1, **ro),
+            'segment_length': declare(self, 'segment_length', 0.8,
+                                      'length (m) of the rendered line segments (image mode)',
+                                      0.05, 10.0, **ro),
         }
+        self.measurements = declare(self, 'measurements', 'normals',
+                                    "'normals': publish lines/normals; 'image': render "
+                                    'camera/image_raw + camera_info instead', **ro)
+        if self.measurements not in ('normals', 'image'):
+            raise ValueError(f"measurements must be 'normals' or 'image', "
+                             f'got {self.measurements!r}')
+        image_rate = declare(self, 'image_rate', 30.0, 'image rate (Hz, image mode)',
+                             1.0, 200.0, **ro)
+        width = declare(self, 'image_width', 640, 'image width (px)', 8, 8192, **ro)
+        height = declare(self, 'image_height', 480, 'image height (px)', 8, 8192, **ro)
+        k = declare(self, 'camera_k', [600.0, 600.0, 320.0, 240.0],
+                    'intrinsics fx fy cx cy (px)', array=True, **ro)
+        dist = declare(self, 'camera_d', [0.0, 0.0, 0.0, 0.0, 0.0],
+                       'plumb_bob distortion k1 k2 p1 p2 k3', array=True, **ro)
+        noise = declare(self, 'image_noise', 5.0, 'image noise std (grey levels)',
+                        0.0, 100.0, **ro)
+        blur = declare(self, 'image_blur', 1.0, 'Gaussian blur sigma (px), 0 = none',
+                       0.0, 20.0, **ro)
+        occ_rect = declare(self, 'occluder_rect', [0.0, 0.0, 0.0, 0.0],
+                           'occluder rectangle x0 y0 x1 y1 (px); all zero = no occluder',
+                           array=True, **ro)
+        occ_win = declare(self, 'occluder_window', [0.0, 0.0],
+                          'occluder shown from t_start to t_end (s since the first callback)',
+                          array=True, **ro)
         odom_rate = declare(self, 'odom_rate', 50.0, 'odometry rate (Hz)', 1.0, 1000.0, **ro)
         normals_rate = declare(self, 'normals_rate', 30.0, 'normals rate (Hz)', 1.0, 1000.0,
                                **ro)
@@ -55,18 +89,33 @@ class SimBaseNode(Node):
         self.camera_frame = declare(self, 'camera_frame', 'camera_optical_frame',
                                     'camera optical frame', **ro)
         self.world = SimWorld(ext, **kw)
+        self.camera = self.occluder = None
+        if self.measurements == 'image':
+            if len(k) != 4:
+                raise ValueError(f'camera_k must be fx fy cx cy, got {list(k)}')
+            K = [[k[0], 0.0, k[2]], [0.0, k[1], k[3]], [0.0, 0.0, 1.0]]
+            self.camera = CameraModel(K, list(dist), (width, height), noise, blur,
+                                      texture_seed=kw['seed'])
+            if any(occ_rect):
+                self.occluder = Occluder(list(occ_rect), list(occ_win))
         self.t0 = None
         self.t_cmd = None
         self.create_subscription(TwistStamped if self.stamped else Twist, 'cmd_vel',
                                  self._on_cmd, SENSOR_QOS)
         self.pub_odom = self.create_publisher(Odometry, 'odom', OUT_QOS)
-        self.pub_normals = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
         self.pub_truth = self.create_publisher(PointCloud2, 'ground_truth/lines', OUT_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'lines/markers', OUT_QOS)
         self.create_timer(1.0 / odom_rate, self._on_odom_timer)
-        self.create_timer(1.0 / normals_rate, self._on_normals_timer)
+        if self.camera is None:        # image mode: the line_tracker publishes the normals
+            self.pub_normals = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
+            self.create_timer(1.0 / normals_rate, self._on_normals_timer)
+        else:
+            self.pub_image = self.create_publisher(Image, 'camera/image_raw', OUT_QOS)
+            self.pub_info = self.create_publisher(CameraInfo, 'camera/camera_info', OUT_QOS)
+            self.create_timer(1.0 / image_rate, self._on_image_timer)
         self.n_normals = 0
-        self.get_logger().info(f'sim_base ready: {kw["n_lines"]} line(s) at {kw["distance"]} m')
+        self.get_logger().info(f'sim_base ready: {kw["n_lines"]} line(s) at {kw["distance"]} m, '
+                               f'measurements: {self.measurements}')
 
     def _now(self):
         return self.get_clock().now()
@@ -107,16 +156,38 @@ class SimBaseNode(Node):
             (float(c) for c in w)
         self.pub_odom.publish(m)
 
+    def _truth(self, header):
+        ids_t, d, l, h_t = self.world.true_lines()
+        truth = msgs.estimates_to_cloud(header, ids_t, d, h_t, l)
+        markers = msgs.lines_to_markers(header, ids_t, d, h_t, l, 'true', (0.1, 0.9, 0.1, 1.0))
+        return truth, markers
+
+    def _on_image_timer(self):
+        stamp = self._advance()
+        header = Header(stamp=stamp, frame_id=self.camera_frame)
+        try:
+            truth, markers = self._truth(header)
+            occ = None if self.occluder is None else self.occluder.at(self.world.t)
+            image = msgs.gray_to_image(header, self.world.render(self.camera, occ))
+            info = msgs.kd_to_camera_info(header, self.camera.K, self.camera.D,
+                                          self.camera.size)
+        except ValueError as exc:
+            warn_dropped(self, 'image (not published)', exc)
+            return
+        self.pub_info.publish(info)
+        self.pub_image.publish(image)
+        self.pub_truth.publish(truth)
+        if self.n_normals % 10 == 0:
+            self.pub_markers.publish(markers)
+        self.n_normals += 1
+
     def _on_normals_timer(self):
         stamp = self._advance()
         header = Header(stamp=stamp, frame_id=self.camera_frame)
         try:       # e.g. the camera centre on a line: its normal is undefined
             ids, h = self.world.normals()
-            ids_t, d, l, h_t = self.world.true_lines()
             normals = msgs.normals_to_cloud(header, ids, h)
-            truth = msgs.estimates_to_cloud(header, ids_t, d, h_t, l)
-            markers = msgs.lines_to_markers(header, ids_t, d, h_t, l, 'true',
-                                            (0.1, 0.9, 0.1, 1.0))
+            truth, markers = self._truth(header)
         except ValueError as exc:
             warn_dropped(self, 'normals (not published)', exc)
             return
