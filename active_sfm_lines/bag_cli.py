@@ -160,20 +160,3 @@ def register(sub):
     p.add_argument('--overwrite', action='store_true', help='replace an existing bag')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_record)
-
-
-def main(argv=None):
-    """Stand-alone ``replay``/``play``/``record`` parser, handling errors like cli.main."""
-    import argparse
-    ap = argparse.ArgumentParser(prog='active-sfm-lines', description=__doc__)
-    register(ap.add_subparsers(dest='cmd', required=True))
-    a = ap.parse_args(argv)
-    try:
-        return a.func(a)
-    except ValueError as exc:
-        print(f'active-sfm-lines {a.cmd}: error: {exc}', file=sys.stderr)
-        return 2
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -120,7 +120,8 @@ def cmd_demo(a):
     from .demo import run_demo
     if not a.duration > 0:
         raise ValueError('--duration must be > 0')
-    s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements)
+    s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements,
+                        record=a.record, storage=a.storage, overwrite=a.overwrite)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -152,8 +153,16 @@ def main(argv=None):
     p.add_argument('--measurements', choices=('normals', 'image'), default='normals',
                    help="'normals' (default): sim_base publishes the normals; 'image': "
                         'sim_base renders camera images and the line_tracker node tracks them')
+    p.add_argument('--record', metavar='PATH',
+                   help='record the run into a rosbag2 bag (odom, normals, estimates, truth, '
+                        'cmd_vel, status; images with --measurements image)')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                   help='bag storage for --record (mcap)')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo)
+    from . import bag_cli
+    bag_cli.register(sub)
     a = ap.parse_args(argv)
     try:
         return a.func(a)

@@ -105,15 +105,26 @@ def _save(fig, path):
     return path
 
 
-def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals'):
+def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals',
+             record=None, storage='mcap', overwrite=False):
     """Run the loop, write the figures; return (summary dict, figure paths).
 
     ``measurements``: 'normals' (sim_base publishes them) or 'image' (sim_base renders
-    images, the line_tracker node tracks them).
+    images, the line_tracker node tracks them). ``record``: also write the run into a
+    rosbag2 bag at this path (``storage`` 'mcap' or 'sqlite3'; an existing bag is refused
+    before the run unless ``overwrite``), see :func:`.record.record_demo`.
     """
-    from .nodes.loop import run_loop
-    rec = run_loop(duration, sim={'n_lines': int(n_lines), 'seed': int(seed)},
-                   measurements=measurements)
+    sim = {'n_lines': int(n_lines), 'seed': int(seed)}
+    bag = None
+    if record:
+        from .record import demo_topics, record_demo
+        rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
+                                  topics=demo_topics(measurements), sim=sim,
+                                  measurements=measurements)
+        bag = {'path': os.path.abspath(record), 'storage': storage, 'messages': counts}
+    else:
+        from .nodes.loop import run_loop
+        rec = run_loop(duration, sim=sim, measurements=measurements)
     errs = rec.errors()
     if not errs:
         raise ValueError('no estimate matched the ground truth: did the nodes start?')
@@ -124,7 +135,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     cmd = np.array(rec.cmd) if rec.cmd else np.zeros((0, 4))
     summary = {'lines': metrics.lines_summary(ids, final, conv), 'seed': int(seed),
                'n_lines': int(n_lines), 'duration': float(duration),
-               'measurements': measurements,
+               'measurements': measurements, 'bag': bag,
                'messages': {'ground_truth': len(rec.truth), 'estimates': len(rec.est),
                             'cmd_vel': len(rec.cmd), 'odom': len(rec.odom)},
                'max_speed': float(np.linalg.norm(cmd[:, 1:3], axis=1).max()) if len(cmd)

@@ -26,7 +26,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from active_sfm_lines import bag_cli, msgs  # noqa: E402
+from active_sfm_lines import cli, msgs  # noqa: E402
 from active_sfm_lines.bagio import BagReader, BagWriter  # noqa: E402
 from active_sfm_lines.geometry import line_error  # noqa: E402
 from active_sfm_lines.nodes.estimator import EstimatorNode  # noqa: E402
@@ -220,13 +220,13 @@ def test_play_cli_publishes_everything(tmp_path, capsys):
     bag = tmp_path / 'sim'
     c = record_sim(bag, duration=1.0)
     js = tmp_path / 'p.json'
-    rc = bag_cli.main(['play', str(bag), '--rate', '4', '--delay', '0', '--json', str(js)])
+    rc = cli.main(['play', str(bag), '--rate', '4', '--delay', '0', '--json', str(js)])
     assert rc == 0
     s = json.loads(js.read_text())
     assert s['messages'] == {'/' + k: v for k, v in c.items()} or \
         {k.lstrip('/'): v for k, v in s['messages'].items()} == c
     assert s['wall_time'] < 2.0
-    rc = bag_cli.main(['play', str(bag), '--topics', 'nope'])
+    rc = cli.main(['play', str(bag), '--topics', 'nope'])
     assert rc == 2 and 'missing topic' in capsys.readouterr().err
 
 

@@ -14,7 +14,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 import yaml
 
-from active_sfm_lines import bag_cli, msgs, replay as rp
+from active_sfm_lines import cli, msgs, replay as rp
 from active_sfm_lines.bagio import BagReader, BagWriter
 from active_sfm_lines.record import record_sim
 
@@ -28,7 +28,7 @@ def sim_bag(tmp_path_factory):
 
 
 def run_cli(args, capsys):
-    rc = bag_cli.main(args)
+    rc = cli.main(args)
     out, err = capsys.readouterr()
     return rc, out, err
 
