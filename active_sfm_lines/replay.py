@@ -467,28 +467,25 @@ def tracker_params(params_file=None, overrides=None):
 
 
 class TrackerCore:
-    """The line_tracker node's image handling, without rclpy (mirrors LineTrackerNode).
+    """The line_tracker node's image handling, without rclpy; rejected input is counted.
 
-    camera_info -> camera (a changed one restarts the tracker, ids continue); image -> size
-    and stamp checks, grey conversion, (re)initialisation from ``n_lines`` LSD segments or
-    ``endpoints``, :meth:`tracker.LineTracker.update`, and a ``lines/normals`` cloud with the
-    image header (None when no line is tracked, as the node then publishes nothing).
+    Runs the same :class:`tracker_messages.TrackerSession` as the node. Returns a
+    ``lines/normals`` cloud with the image header per image (None when no line is tracked,
+    as the node then publishes nothing).
     """
 
     def __init__(self, params):
         """Build from line_tracker parameters (:func:`tracker_params`)."""
         from .tracker import TrackerParams
-        self.camera_frame = params['camera_frame']
-        self.n_lines = int(params['n_lines'])
+        from .tracker_messages import TrackerSession
         ends = params['endpoints']
-        self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if ends else None
-        self.params = TrackerParams(**{k: params[k] for k in (
-            'sample_step', 'search_range', 'threshold', 'profile', 'bar_width', 'min_sites',
-            'max_lost_frames')})
-        self.camera = None
-        self.tracker = None
-        self.next_id = 0
-        self.last_stamp = None
+        self.session = TrackerSession(
+            TrackerParams(**{k: params[k] for k in (
+                'sample_step', 'search_range', 'threshold', 'profile', 'bar_width',
+                'min_sites', 'max_lost_frames')}),
+            int(params['n_lines']),
+            np.asarray(ends, float).reshape(-1, 2, 2) if ends else None,
+            params['camera_frame'])
         self.frames = 0
         self.empty = 0
         self.init_frames = []
@@ -498,79 +495,34 @@ class TrackerCore:
 
     def on_info(self, msg):
         """Handle a camera_info."""
-        from .tracker import LineTracker
         try:
-            K, D, size = msgs.camera_info_to_kd(msg)
-            LineTracker(K, D, self.params, image_size=size)
+            self.session.set_camera_info(msg)
         except ValueError as exc:
             self.dropped['camera_info'] += 1
             self.reasons.setdefault('camera_info', str(exc))
-            return
-        if self.camera is not None and (size != self.camera[2]
-                                        or not np.array_equal(K, self.camera[0])
-                                        or not np.array_equal(D, self.camera[1])):
-            self._drop_tracker()
-        self.camera = (K, D, size)
-
-    def _drop_tracker(self):
-        if self.tracker is not None:
-            self.next_id = max(self.next_id, self.tracker._next_id)
-        self.tracker = None
 
     def on_image(self, msg):
         """Handle an image; return the lines/normals cloud (or None: nothing published)."""
         import cv2
         t0 = time.perf_counter()
         try:
-            return self._process(msg)
+            _, _, _, events, cloud = self.session.process(msg)
         except (ValueError, cv2.error) as exc:
             self.dropped['images'] += 1
             self.reasons.setdefault('images', str(exc))
             return None
         finally:
             self.time += time.perf_counter() - t0
-
-    def _process(self, msg):
-        from std_msgs.msg import Header
-
-        from .tracker import LineTracker
-        if self.camera is None:
-            raise ValueError('no valid camera_info received yet on camera/camera_info')
-        K, D, (w, h) = self.camera
-        if (msg.width, msg.height) != (w, h):
-            raise ValueError(f'image size {msg.width}x{msg.height} does not match '
-                             f'camera_info {w}x{h}')
-        stamp = msgs.stamp_to_sec(msg.header.stamp)
-        if self.last_stamp is not None and stamp <= self.last_stamp:
-            raise ValueError(f'stamp {stamp:.9f} not after the previous {self.last_stamp:.9f}')
-        gray = msgs.image_to_gray(msg)
-        if gray.shape != (h, w):
-            raise ValueError(f'image shape {gray.shape} does not match camera_info')
-        self.last_stamp = stamp
-        if self.tracker is not None and not self.tracker.lines:
-            self._drop_tracker()
-        if self.tracker is None:
-            tr = LineTracker(K, D, self.params, image_size=(w, h))
-            tr._next_id = self.next_id
-            try:
-                ids = tr.initialize(gray, self.n_lines, self.endpoints)
-            except ValueError as exc:
-                raise ValueError(f'initialisation failed ({exc}); retrying on the next '
-                                 'image') from None
-            if not ids:
-                raise ValueError('initialisation found no line; retrying on the next image')
-            self.tracker = tr
+        if events['initialised']:
             self.init_frames.append(self.frames)
-        out = self.tracker.update(gray)
         self.frames += 1
-        header = Header(stamp=msg.header.stamp,
-                        frame_id=msg.header.frame_id or self.camera_frame)
-        good = np.all(np.isfinite(out.normals), axis=1) if len(out.ids) else []
-        if len(out.ids) and np.any(good):
-            return msgs.normals_to_cloud(header, out.ids[good].astype(np.uint32),
-                                         out.normals[good])
-        self.empty += 1
-        return None
+        self.empty += cloud is None
+        return cloud
+
+    @property
+    def params(self):
+        """The tracker.TrackerParams in use."""
+        return self.session.params
 
     def stats(self):
         """Frames tracked, frames without a published cloud, (re)initialisation frames."""

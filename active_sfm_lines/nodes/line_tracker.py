@@ -23,19 +23,10 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-from std_msgs.msg import Header
 
 from .common import declare, OUT_QOS, run, SENSOR_QOS, warn_dropped
-from .. import msgs
-from ..tracker import check_camera, check_camera_image, LineTracker, TrackerParams
-
-
-class _Dropped(ValueError):
-    """A dropped image, with the kind of problem (each kind is throttled on its own)."""
-
-    def __init__(self, kind, message):
-        super().__init__(message)
-        self.kind = kind
+from ..tracker import TrackerParams
+from ..tracker_messages import Dropped, TrackerSession
 
 
 class LineTrackerNode(Node):
@@ -82,85 +73,48 @@ class LineTrackerNode(Node):
                           if self.debug else None)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR_QOS)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, SENSOR_QOS)
-        self.camera = None          # (K, D, (w, h)) of the latest valid camera_info
-        self.tracker = None
-        self.next_id = 0
-        self.last_stamp = None
+        self.session = TrackerSession(self.params, self.n_lines, self.endpoints,
+                                      self.camera_frame)
         self.n_published = 0
         self.get_logger().info('line_tracker ready: ' + (
             f'{len(self.endpoints)} line(s) from endpoints' if self.endpoints is not None
             else f'{self.n_lines} longest LSD line(s)'))
 
+    @property
+    def camera(self):
+        """(K, D, (w, h)) of the latest valid camera_info, or None."""
+        return self.session.camera
+
+    @property
+    def tracker(self):
+        """The running tracker.LineTracker, or None before initialisation."""
+        return self.session.tracker
+
     def _on_info(self, msg):
         try:
-            K, D, size = msgs.camera_info_to_kd(msg)
-            if self.camera is not None and size == self.camera[2] \
-                    and np.array_equal(K, self.camera[0]) and np.array_equal(D, self.camera[1]):
-                return                                           # unchanged (the usual case)
-            check_camera(K, D)
-            check_camera_image(K, (size[1], size[0]))
+            if self.session.set_camera_info(msg) == 'changed':
+                self.get_logger().warn('camera_info changed: the tracker restarts (new ids)')
         except ValueError as exc:
             warn_dropped(self, 'camera_info', exc)
-            return
-        if self.camera is not None:
-            self.get_logger().warn('camera_info changed: the tracker restarts (new ids)')
-            self._drop_tracker()
-        self.camera = (K, D, size)
-
-    def _drop_tracker(self):
-        if self.tracker is not None:
-            self.next_id = max(self.next_id, self.tracker._next_id)
-        self.tracker = None
 
     def _on_image(self, msg):
         try:
-            self._process(msg)
-        except _Dropped as exc:
+            header, gray, out, events, cloud = self.session.process(msg)
+        except Dropped as exc:
             warn_dropped(self, f'{exc.kind} image', exc)
+            return
         except (ValueError, cv2.error) as exc:
             warn_dropped(self, 'image', exc)
-
-    def _process(self, msg):
-        if self.camera is None:
-            raise _Dropped('uncalibrated', 'no valid camera_info received yet on '
-                           'camera/camera_info')
-        K, D, (w, h) = self.camera
-        if (msg.width, msg.height) != (w, h):
-            raise _Dropped('wrong_size', f'image size {msg.width}x{msg.height} does not '
-                           f'match camera_info {w}x{h}')
-        stamp = msgs.stamp_to_sec(msg.header.stamp)
-        if self.last_stamp is not None and stamp <= self.last_stamp:
-            raise _Dropped('stamp', f'stamp {stamp:.9f} not after the previous '
-                           f'{self.last_stamp:.9f}')
-        gray = msgs.image_to_gray(msg)
-        if gray.shape != (h, w):
-            raise ValueError(f'image shape {gray.shape} does not match camera_info')
-        self.last_stamp = stamp
-        if self.tracker is not None and not self.tracker.lines:
+            return
+        if events['all_lost']:
             self.get_logger().warn('every track was lost and forgotten: re-initialising')
-            self._drop_tracker()
-        if self.tracker is None:
-            tr = LineTracker(K, D, self.params, image_size=(w, h))
-            tr._next_id = self.next_id
-            try:
-                ids = tr.initialize(gray, self.n_lines, self.endpoints)
-            except ValueError as exc:
-                raise _Dropped('initialisation', f'initialisation failed ({exc}); retrying '
-                               'on the next image') from None
-            if not ids:
-                raise _Dropped('initialisation', 'initialisation found no line; retrying on '
-                               'the next image')
-            self.tracker = tr
-            self.get_logger().info(f'tracking {len(ids)} line(s), ids {ids}')
-        out = self.tracker.update(gray)
+        if events['initialised']:
+            self.get_logger().info(f'tracking {len(events["initialised"])} line(s), ids '
+                                   f'{events["initialised"]}')
         for i in out.reacquired_ids:
             self.get_logger().info(f'line {i} re-acquired')
-        header = Header(stamp=msg.header.stamp,
-                        frame_id=msg.header.frame_id or self.camera_frame)
-        good = np.all(np.isfinite(out.normals), axis=1) if len(out.ids) else []
-        if len(out.ids) and np.any(good):
-            self.pub.publish(msgs.normals_to_cloud(header, out.ids[good].astype(np.uint32),
-                                                   out.normals[good]))
+        if cloud is not None:
+            self.pub.publish(cloud)
             self.n_published += 1
         if self.pub_debug is not None:
             self.pub_debug.publish(self._debug_image(header, gray, out))
@@ -169,7 +123,7 @@ class LineTrackerNode(Node):
         """bgr8 image: inlier sites (green), segment (red) and id of each tracked line."""
         img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
         for i in out.ids:
-            ln = self.tracker.lines[int(i)]
+            ln = self.session.tracker.lines[int(i)]
             for x, y in np.asarray(ln.sites_px, float).reshape(-1, 2):
                 cv2.circle(img, (int(round(x)), int(round(y))), 2, (0, 255, 0), -1)
             a, b = np.asarray(ln.endpoints_px, float)
