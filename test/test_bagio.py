@@ -10,7 +10,7 @@ from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
@@ -175,7 +175,12 @@ def test_round_trip_raw_bytes_and_raw_reading(tmp_path, storage):
         bag.write('/odom', T0 + 5, msg)          # object on the same topic
         assert bag.message_count == 2
     with BagReader(path) as reader:
-        assert list(reader.messages(raw=True)) == [('/odom', T0, data), ('/odom', T0 + 5, data)]
+        raw = list(reader.messages(raw=True))
+        # raw bytes come back unchanged; a message serialized again may differ in its CDR
+        # padding bytes (unspecified), so the second is compared after deserializing
+        assert raw[0] == ('/odom', T0, data)
+        assert raw[1][:2] == ('/odom', T0 + 5)
+        assert deserialize_message(raw[1][2], Odometry) == msg
         assert [m for _, _, m in reader.messages()] == [msg, msg]
 
 
