@@ -722,3 +722,19 @@ def kd_to_camera_info(header, K, D, size):
                       distortion_model='plumb_bob', d=[float(x) for x in np.ravel(D)],
                       k=K.ravel().tolist(), r=np.eye(3).ravel().tolist(),
                       p=P.ravel().tolist())
+
+
+def odom_msg(header, child_frame_id, pose_xy_yaw, v, w):
+    """Return a nav_msgs/Odometry as a planar base driver publishes it.
+
+    Pose (x, y, yaw) in header.frame_id (odom), twist (v, w) in ``child_frame_id``
+    (base_link).
+    """
+    x, y, yaw = (float(c) for c in pose_xy_yaw)
+    m = Odometry(header=header, child_frame_id=child_frame_id)
+    m.pose.pose.position.x, m.pose.pose.position.y = x, y
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = np.sin(yaw / 2), np.cos(yaw / 2)
+    t = m.twist.twist
+    t.linear.x, t.linear.y, t.linear.z = (float(c) for c in v)
+    t.angular.x, t.angular.y, t.angular.z = (float(c) for c in w)
+    return m

@@ -17,6 +17,7 @@ import time
 import numpy as np
 from rclpy.node import Node
 
+from . import msgs
 from .bagio import BagWriter, message_class
 
 __all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS', 'demo_topics',
@@ -225,18 +226,9 @@ def sim_command(t):
 
 
 def _odom_msg(world, stamp, odom_frame='odom', base_frame='base_link'):
-    from geometry_msgs.msg import Quaternion
-    from nav_msgs.msg import Odometry
     from std_msgs.msg import Header
-    x, y, yaw = world.pose()
-    v, w = world.odom_twist()
-    m = Odometry(header=Header(stamp=stamp, frame_id=odom_frame), child_frame_id=base_frame)
-    m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
-    m.pose.pose.orientation = Quaternion(z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
-    t = m.twist.twist
-    t.linear.x, t.linear.y, t.linear.z = (float(c) for c in v)
-    t.angular.x, t.angular.y, t.angular.z = (float(c) for c in w)
-    return m
+    return msgs.odom_msg(Header(stamp=stamp, frame_id=odom_frame), base_frame, world.pose(),
+                         *world.odom_twist())
 
 
 def _segments_cam(world, half=0.35):
@@ -268,7 +260,6 @@ def record_sim(path, duration=5.0, n_lines=3, seed=0, storage='mcap', overwrite=
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Header
 
-    from . import msgs
     from .sim_world import SimWorld
     world = SimWorld(n_lines=n_lines, seed=seed, odom_noise=odom_noise,
                      normal_noise=normal_noise, lag=0.1)

@@ -72,7 +72,6 @@ def core_rate(rate, seconds=2.0):
 def node_callback(n=600):
     """Seconds spent in EstimatorNode._on_normals (parse, core, build and publish), no DDS."""
     import rclpy
-    from nav_msgs.msg import Odometry
     from std_msgs.msg import Header
     from rclpy.parameter import Parameter
 
@@ -90,11 +89,8 @@ def node_callback(n=600):
             t = k / 30
             w.advance(t)
             v, om = w.odom_twist()
-            o = Odometry(header=Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
-                         child_frame_id='base_link')
-            o.pose.pose.orientation.w = 1.0
-            o.twist.twist.linear.x, o.twist.twist.linear.y = float(v[0]), float(v[1])
-            o.twist.twist.angular.z = float(om[2])
+            o = msgs.odom_msg(Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
+                              'base_link', (0.0, 0.0, 0.0), v, om)
             node._on_odom(o)
             ids, h = w.normals()
             hdr = Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='camera_optical_frame')
@@ -151,11 +147,8 @@ def dds(rates=(100, 300, 500, 1000), n_latency=300):
     def send(t):
         w.advance(t)
         v, om = w.odom_twist()
-        o = Odometry(header=Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
-                     child_frame_id='base_link')
-        o.pose.pose.orientation.w = 1.0
-        o.twist.twist.linear.x, o.twist.twist.linear.y = float(v[0]), float(v[1])
-        o.twist.twist.angular.z = float(om[2])
+        o = msgs.odom_msg(Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
+                          'base_link', (0.0, 0.0, 0.0), v, om)
         pub_o.publish(o)
         ids, h = w.normals()
         hdr = Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='camera_optical_frame')

@@ -14,7 +14,7 @@ of the same stamp, and ``ground_truth/lines`` with that stamp too; a line_tracke
 images into ``lines/normals``.
 """
 
-from geometry_msgs.msg import Quaternion, Twist, TwistStamped
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.node import Node
@@ -144,16 +144,8 @@ class SimBaseNode(Node):
 
     def _on_odom_timer(self):
         stamp = self._advance()
-        x, y, yaw = self.world.pose()
-        v, w = self.world.odom_twist()
-        m = Odometry(header=Header(stamp=stamp, frame_id=self.odom_frame),
-                     child_frame_id=self.base_frame)
-        m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
-        m.pose.pose.orientation = Quaternion(z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
-        (m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z) = \
-            (float(c) for c in v)
-        (m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z) = \
-            (float(c) for c in w)
+        m = msgs.odom_msg(Header(stamp=stamp, frame_id=self.odom_frame), self.base_frame,
+                          self.world.pose(), *self.world.odom_twist())
         self.pub_odom.publish(m)
 
     def _truth(self, header):
