@@ -11,18 +11,12 @@ turns the ValueError into that); Ctrl-C ends ``replay`` with status 130 and no o
 behind, and ends ``record``/``play`` normally (the bag is finished).
 """
 
-import json
 import os
 import sys
 
+from .metrics import write_json
+
 __all__ = ['register', 'cmd_replay', 'cmd_play', 'cmd_record']
-
-
-def _write_json(path, obj):
-    if path:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, 'w') as f:
-            json.dump(obj, f, indent=2)
 
 
 def _remaps(items):
@@ -67,7 +61,7 @@ def cmd_replay(a):
         print(f'dropped: {dropped} ({s["drop_reasons"]})', file=sys.stderr)
     print(f"replayed {s['bag_duration']:.2f} s of bag in {s['replay_wall_time']:.2f} s "
           f"({s['speed']:.0f}x real time); output: {s['output']}")
-    _write_json(a.json, s)
+    write_json(a.json, s)
     return 0
 
 
@@ -82,8 +76,8 @@ def cmd_play(a):
     print(f"published {sum(counts.values())} messages in {wall:.2f} s"
           f"{' (interrupted)' if interrupted else ''}: "
           + ', '.join(f'{k} {v}' for k, v in counts.items()))
-    _write_json(a.json, {'bag': os.path.abspath(a.bag), 'messages': counts, 'wall_time': wall,
-                         'rate': a.rate, 'interrupted': interrupted})
+    write_json(a.json, {'bag': os.path.abspath(a.bag), 'messages': counts, 'wall_time': wall,
+                        'rate': a.rate, 'interrupted': interrupted})
     return 0
 
 
@@ -97,8 +91,8 @@ def cmd_record(a):
                     overwrite=a.overwrite)
     print(f'recorded {sum(counts.values())} messages into {a.output}: '
           + ', '.join(f'{k} {v}' for k, v in counts.items()))
-    _write_json(a.json, {'bag': os.path.abspath(a.output), 'storage': a.storage,
-                         'messages': counts})
+    write_json(a.json, {'bag': os.path.abspath(a.output), 'storage': a.storage,
+                        'messages': counts})
     return 0
 
 

@@ -4,13 +4,13 @@ Every subcommand accepts ``--json PATH`` and writes a summary there.
 """
 
 import argparse
-import json
 import os
 import sys
 
 import numpy as np
 
 from . import metrics
+from .metrics import write_json
 from .simulation import paper_scenario, planar_scenario, SimConfig
 
 
@@ -52,13 +52,6 @@ def _run(cfg, a, runs=1):
     return paper_scenario(cfg, runs=runs, n_lines=a.lines, seed=a.seed)
 
 
-def _write_json(path, obj):
-    if path:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, 'w') as f:
-            json.dump(obj, f, indent=2)
-
-
 def cmd_simulate(a):
     """Run one simulation and write the Fig. 3 panels."""
     from . import figures
@@ -89,9 +82,9 @@ def cmd_simulate(a):
         print(f'velocity diverged (|nu| > {cfg.nu_abort} m/s) at t = {res.diverged_at[0]:.2f} s;'
               ' the robot was halted there')
     print('figures: ' + ', '.join(paths))
-    _write_json(a.json, {'lines': lines, 'seed': a.seed, 'variant': a.variant,
-                         'base': a.base, 'stopped': res.stopped,
-                         'sigma2_final': res.sigma2[-1, 0].tolist()})
+    write_json(a.json, {'lines': lines, 'seed': a.seed, 'variant': a.variant,
+                        'base': a.base, 'stopped': res.stopped,
+                        'sigma2_final': res.sigma2[-1, 0].tolist()})
     return 0
 
 
@@ -111,7 +104,7 @@ def cmd_montecarlo(a):
         print(f'batch stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
     s['lines'] = [{'id': i, 'error': float(e), 'convergence_time': metrics._none_if_nan(c)}
                   for i, (e, c) in enumerate(zip(res.error[-1].ravel(), ct.ravel()))]
-    _write_json(a.json, s)
+    write_json(a.json, s)
     return 0
 
 
@@ -127,7 +120,7 @@ def cmd_demo(a):
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
               f"{'not converged' if c is None else f'{c:.3f} s'}")
     print('figures: ' + ', '.join(paths))
-    _write_json(a.json, s)
+    write_json(a.json, s)
     return 0
 
 

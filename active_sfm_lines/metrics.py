@@ -6,6 +6,9 @@
   ``None`` if the error is not below it at the end.
 """
 
+import json
+import os
+
 import numpy as np
 
 CONVERGENCE_THRESHOLD = 0.01
@@ -63,3 +66,11 @@ def format_table(summary):
         '|---|---|---|---|---|---|---|',
         f"| {summary['runs']} | {summary['failures']} | {f(ct['median'], '.3f')} | "
         f"{f(ct['p95'], '.3f')} | {er['median']:.2e} | {er['p95']:.2e} | {er['max']:.2e} |"])
+
+
+def write_json(path, obj):
+    """Write a --json summary to ``path`` (creating its directory); no-op if path is falsy."""
+    if path:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, 'w') as f:
+            json.dump(obj, f, indent=2)
