@@ -42,9 +42,12 @@ switch its eliminated coordinate).
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from . import dynamics as dyn
+from . import kernels
 from .base import Extrinsic
 from .geometry import check_finite, check_unit, skew
 
@@ -161,6 +164,11 @@ class ActiveLaw:
         """Create the law; see the module docstring for the meaning of each gain."""
         self.actuation = actuation if actuation is not None else SixDof()
         self.P, self.Q, self.S = self.actuation.maps()
+        # the scalar kernel's copies: P, Q, S padded to 3x3 with zero columns
+        self._pad = tuple(tuple(np.pad(M, ((0, 0), (0, 3 - M.shape[1]))).ravel().tolist())
+                          for M in (self.P, self.Q, self.S))
+        #: use the scalar kernel for one camera's few lines (False: always numpy)
+        self.use_kernels = max(self.P.shape[1], self.S.shape[1]) <= 3
         self.set_gains(k1=k1, k2=k2, sigma_des=sigma_des, variant=variant, nu_max=nu_max,
                        nu_dot_max=nu_dot_max, rcond=rcond)
         self.feedforward = float(bool(feedforward))
@@ -186,6 +194,11 @@ class ActiveLaw:
         new['sigma_des'] = sd
         for k, v in new.items():
             setattr(self, k, v)
+        # plain-float copies for the scalar kernel
+        self._sigma_des = sd.tolist()
+        self._sign = 1.0 if self.variant == 'paper' else -1.0
+        for g in ('k1', 'k2', 'nu_max', 'nu_dot_max', 'rcond'):
+            setattr(self, g, float(getattr(self, g)))
 
     def reset(self, u_lin):
         """Set the velocity state (nu (3,) in 6 dof, (vx, vy) on the base); batch allowed."""
@@ -201,7 +214,14 @@ class ActiveLaw:
         indices (default argmax |h|). Returns a dict with ``nu``, ``omega`` (paper convention),
         ``u`` (actuation: u_lin then u_ang), ``u_lin_dot``, ``sigma2`` (mean eigenvalues),
         ``J`` (mean J_nu) and ``h_dot`` (predicted with chi_hat).
+
+        One camera's few lines (h (N, 3)) go through :func:`kernels.law_command`, the same
+        law on Python floats; batches, and any input it does not accept, take numpy.
         """
+        if self.use_kernels and self.u_lin.ndim == 1:
+            out = self._command_scalar(h, chi_hat, k)
+            if out is not None:
+                return out
         h = check_unit('h', h, tol=1e-6)
         chi_hat = check_finite('chi_hat', chi_hat)
         if h.ndim < 2 or chi_hat.shape != h.shape:
@@ -238,6 +258,30 @@ class ActiveLaw:
         return {'nu': nu, 'omega': omega, 'u': np.concatenate([u_lin, u_ang], -1),
                 'u_lin_dot': u_dot, 'sigma2': sigma2, 'J': J, 'h_dot': h_dot}
 
+    def _command_scalar(self, h, chi_hat, k):
+        """:meth:`command` through the scalar kernel, or None if the input is not for it."""
+        try:
+            h, chi_hat = np.asarray(h, float), np.asarray(chi_hat, float)
+        except (TypeError, ValueError):
+            return None
+        n = len(h) if h.ndim == 2 else 0
+        if h.shape != (n, 3) or chi_hat.shape != h.shape or not 0 < n <= kernels.MAX_LINES:
+            return None
+        ks = None if k is None else np.broadcast_to(np.asarray(k, np.intp), (n,)).tolist()
+        u = self.u_lin.tolist()
+        n_lin, n_ang = len(u), self.S.shape[1]
+        out = kernels.law_command(
+            h.tolist(), chi_hat.tolist(), ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1,
+            self.k2, self._sigma_des, self._sign, self.feedforward, self.nu_max,
+            self.nu_dot_max, self.rcond, 1e-12)
+        if out is None:
+            return None
+        nu, om, u_ang, ud, sigma2, J, h_dot = out
+        return {'nu': np.array(nu), 'omega': np.array(om),
+                'u': np.array(u + list(u_ang[:n_ang])), 'u_lin_dot': np.array(ud[:n_lin]),
+                'sigma2': np.array(sigma2), 'J': np.array([J[0][:n_lin], J[1][:n_lin]]),
+                'h_dot': np.array(h_dot)}
+
     def informative_direction(self, h):
         """Return the unit u_lin maximising the mean sigma_1^2 = mean (nu^T h_i)^2 per speed.
 
@@ -271,6 +315,12 @@ class ActiveLaw:
 
     def advance(self, u_lin_dot, dt):
         """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max."""
+        if self.u_lin.ndim == 1 and np.ndim(u_lin_dot) == 1:     # one camera: floats
+            u = [a + dt * b for a, b in zip(self.u_lin.tolist(), np.asarray(u_lin_dot).tolist())]
+            nrm = math.sqrt(sum(v * v for v in u))
+            s = min(1.0, self.nu_max / max(nrm, 1e-300))
+            self.u_lin = np.array([v * s for v in u])
+            return self.u_lin
         u = self.u_lin + dt * u_lin_dot
         nrm = np.linalg.norm(u, axis=-1, keepdims=True)
         self.u_lin = u * np.minimum(1.0, self.nu_max / np.maximum(nrm, 1e-300))

@@ -21,9 +21,12 @@ margin ``hysteresis``, the state is remapped (chi = E(h) chi_ab is kept) so that
 is continuous.
 """
 
+import math
+
 import numpy as np
 
 from . import dynamics as dyn
+from . import kernels
 from .geometry import check_finite, check_unit, skew
 
 #: Default floor for the gains c_i, so that H stays positive definite when Omega loses rank.
@@ -47,6 +50,40 @@ def gain_matrix(Om, alpha, h_min=H_MIN):
     return (np.swapaxes(Vt, -1, -2) * c[..., None, :]) @ Vt
 
 
+def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
+    """Inputs of :meth:`LineObserver.update` as Python floats, or None if not all valid.
+
+    Checks what update checks (unit normals, finite twists and dt > 0, sizes); anything
+    unexpected returns None so that the numpy path raises its error.
+    """
+    try:
+        h0, h1 = np.asarray(h0, float), np.asarray(h1, float)
+        if h0.shape != (n, 3) or h1.shape != (n, 3) or not (math.isfinite(dt) and dt > 0):
+            return None
+        tws, flags = [], set()
+        for nu, om in (twist0, twist1):
+            nu, om = np.asarray(nu, float), np.asarray(om, float)
+            if nu.shape != om.shape or nu.shape != (3,) and nu.shape != (n, 3):
+                return None
+            per_line = nu.ndim == 2
+            flags.add(per_line)
+            nu, om = nu.tolist(), om.tolist()
+            flat = [v for r in nu + om for v in r] if per_line else nu + om
+            # the sum of magnitudes is finite iff every entry is (barring overflow -> numpy)
+            if not math.isfinite(sum(map(abs, flat))):
+                return None
+            tws.append((nu, om))
+        h0, h1 = h0.tolist(), h1.tolist()
+    except (TypeError, ValueError):
+        return None
+    for x, y, z in h0 + h1:
+        if not abs(x * x + y * y + z * z - 1.0) <= 1e-6:
+            return None
+    if len(flags) > 1:            # one twist per line at one end only: numpy broadcasts
+        return None
+    return h0, h1, tws[0], tws[1], float(dt), per_line
+
+
 def _nlerp(a, b, s):
     x = (1.0 - s) * a + s * b
     return x / np.linalg.norm(x, axis=-1, keepdims=True)
@@ -62,6 +99,9 @@ class LineObserver:
         if not chi_max > 0:
             raise ValueError(f'chi_max must be > 0, got {chi_max}')
         self.chi_max = float(chi_max)
+        #: use the scalar kernels for small banks (False: always numpy, for reference)
+        self.use_kernels = True
+        self._memo = {}           # the kernels' fields at the end of the last interval
         self.h_hat = np.zeros((0, 3))
         self.chi_ab = np.zeros((0, 2))
         self.k = np.zeros(0, dtype=np.intp)
@@ -148,7 +188,15 @@ class LineObserver:
         h0, h1: measured normals (N, 3) at the interval's ends (the previous and the new
         measurement); twist0, twist1: (nu, omega) pairs in the paper's convention (see
         :func:`dynamics.paper_twist`) at the ends, each (3,) or (N, 3).
+
+        A few lines go through the scalar kernels (:mod:`.kernels`), the same scheme on
+        Python floats; anything they do not accept, bad input included, takes this numpy
+        path, which also raises the errors.
         """
+        if self.use_kernels and 0 < self.n_lines <= kernels.MAX_LINES:
+            args = _scalar_inputs(h0, h1, twist0, twist1, dt, self.n_lines)
+            if args is not None:
+                return self._update_scalar(*args)
         h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
         h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
         if len(h0) != self.n_lines or len(h1) != self.n_lines:
@@ -196,6 +244,17 @@ class LineObserver:
         self.h_hat, self.chi_ab = hh, cc
         self._switch(h1)
 
+    def _update_scalar(self, h0, h1, tw0, tw1, dt, per_line):
+        """The body of :meth:`update` through :func:`kernels.observer_update`."""
+        h_hat, chi_ab, k, failed, self._memo = kernels.observer_update(
+            self.h_hat.tolist(), self.chi_ab.tolist(), self.k.tolist(), h0, h1, tw0, tw1, dt,
+            per_line, self.alpha, self.max_substep, self.hysteresis, self.h_min, CHI_MIN,
+            self.chi_max, self._memo)
+        self.h_hat = np.array(h_hat)
+        self.chi_ab = np.array(chi_ab)
+        self.k = np.array(k, dtype=np.intp)
+        self.failed = np.array(failed)
+
     def _stiffness(self, nu0, om0, nu1, om1, h):
         """Bound on the field's rates (1/s), so that RK4 sub-steps stay stable.
 
@@ -239,6 +298,9 @@ class LineObserver:
 
     def chi(self):
         """Full chi estimate (N, 3), expanded with the normalised h_hat."""
+        if self.use_kernels and 0 < self.n_lines <= kernels.MAX_LINES:
+            return np.array([kernels.chi_line(h, k, *c)[0] for h, k, c in
+                             zip(self.h_hat.tolist(), self.k.tolist(), self.chi_ab.tolist())])
         h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
         return dyn.expand_chi(self.chi_ab, h, self.k)
 

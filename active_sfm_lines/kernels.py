@@ -1,0 +1,502 @@
+"""Scalar per-line kernels of the observer (eq. obs_z) and the control law (eq. control_law).
+
+The few lines of one camera (the nodes, the replay) are too small for numpy: on 2x3 matrices
+the cost of a numpy call is hundreds of times that of its arithmetic. These kernels evaluate
+the same equations on Python floats, one line at a time, with the closed forms below, and are
+used by :class:`observer.LineObserver` and :class:`control.ActiveLaw` when the batch is
+small; the numpy code stays the reference and the path of large batches (Monte Carlo).
+test/test_kernels.py checks that both agree to round-off.
+
+Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
+
+* Omega Omega^T = (nu^T h)^2 E^T E with E^T E = I + g g^T / h_k^2, g = (h_a, h_b): singular
+  values sigma_big = |nu^T h| / |h_k| (left vector g / |g|), sigma_small = |nu^T h|. The right
+  vectors: h spans the null space (Omega h = 0); the one of sigma_big is
+  Omega^T g ∝ h x (E g) = -(h x e_k) / h_k, so with w = h x e_k / |g| and c_i the gains of
+  Sec. II-B, H = V diag(c_big, c_small, 1) V^T = c_small I + (1 - c_small) h h^T
+  + (c_big - c_small) w w^T.
+* The law's hold of the normals (control.hold_matrices) with B_ang = -[h]x S + (h x chi) q^T,
+  q = Q^T h, g = P^T h, m = h x (h x chi): B_ang^T B_ang = S^T S - (S^T h)(S^T h)^T
+  + (S^T m) q^T + q (S^T m)^T + |h x chi|^2 q q^T and B_ang^T B_lin = (S^T m + |h x chi|^2 q) g^T;
+  the predicted h_dot = (nu^T h)(h x chi) + omega x h.
+"""
+
+import math
+
+#: Longest batch handled by the scalar kernels; larger banks use numpy.
+MAX_LINES = 16
+
+_OTHERS = ((1, 2), (0, 2), (0, 1))
+_I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def _field(h, nu, om, s2a, h_min, H):
+    """Observer vector field of one line for fixed inputs (h, nu, omega), eq. (obs_z).
+
+    In coordinates where the eliminated index is z (see :func:`observer_update`), so that
+    E = [(1, 0, ra), (0, 1, rb)], ra = -h_x / h_z, rb = -h_y / h_z (eq. chiz). Returns the
+    coefficients used by :func:`_eval`; ``H``: the gain to hold (None: computed here from
+    Omega, as observer.gain_matrix does).
+    """
+    hx, hy, hz = h
+    ra = -hx / hz
+    rb = -hy / hz
+    pa0, pa1, pa2 = hy * ra, hz - hx * ra, -hy            # [h]x E_a
+    pb0, pb1, pb2 = hy * rb - hz, -hx * rb, hx            # [h]x E_b
+    nx, ny, nz = nu
+    wx, wy, wz = om
+    p = nx * hx + ny * hy + nz * hz
+    if H is None:
+        ap = abs(p)
+        c_small = max(s2a * ap, h_min)
+        c_big = max(s2a * ap / abs(hz), h_min)
+        # w = h x e_z = (h_y, -h_x, 0), |w|^2 = h_x^2 + h_y^2
+        g2 = hx * hx + hy * hy
+        dc = (c_big - c_small) / g2 if g2 > 1e-300 else 0.0
+        r = 1.0 - c_small
+        H = (c_small + r * hx * hx + dc * hy * hy, (r - dc) * hx * hy, r * hx * hz,
+             c_small + r * hy * hy + dc * hx * hx, r * hy * hz, c_small + r * hz * hz)
+    H00, H01, H02, H11, H12, H22 = H
+    # A = rows x, y of [omega]x E; b = -([h]x E)^T nu; c_h = H h - h x omega
+    return ((p * pa0, p * pa1, p * pa2, p * pb0, p * pb1, p * pb2), H,
+            (wy * ra, wy * rb - wz, wz - wx * ra, -wx * rb),
+            (-(pa0 * nx + pa1 * ny + pa2 * nz), -(pb0 * nx + pb1 * ny + pb2 * nz)),
+            (H00 * hx + H01 * hy + H02 * hz - (hy * wz - hz * wy),
+             H01 * hx + H11 * hy + H12 * hz - (hz * wx - hx * wz),
+             H02 * hx + H12 * hy + H22 * hz - (hx * wy - hy * wx)))
+
+
+def _eval(F, alpha, hh, xa, xb):
+    """(h_hat_dot, chi_ab_dot) of eq. (obs_z) at state (hh, [xa, xb]) for the field F."""
+    (oa0, oa1, oa2, ob0, ob1, ob2), (H00, H01, H02, H11, H12, H22), A, bv, c_h = F
+    x, y, z = hh
+    q = bv[0] * xa + bv[1] * xb
+    return ((c_h[0] + oa0 * xa + ob0 * xb - (H00 * x + H01 * y + H02 * z),
+             c_h[1] + oa1 * xa + ob1 * xb - (H01 * x + H11 * y + H12 * z),
+             c_h[2] + oa2 * xa + ob2 * xb - (H02 * x + H12 * y + H22 * z)),
+            A[0] * xa + A[1] * xb - alpha * (oa0 * x + oa1 * y + oa2 * z) - xa * q,
+            A[2] * xa + A[3] * xb - alpha * (ob0 * x + ob1 * y + ob2 * z) - xb * q)
+
+
+def _nlerp(a, b, s):
+    r = 1.0 - s
+    x = r * a[0] + s * b[0]
+    y = r * a[1] + s * b[1]
+    z = r * a[2] + s * b[2]
+    n = math.sqrt(x * x + y * y + z * z)
+    return (x / n, y / n, z / n)
+
+
+def _lerp(a, b, s):
+    r = 1.0 - s
+    return (r * a[0] + s * b[0], r * a[1] + s * b[1], r * a[2] + s * b[2])
+
+
+def _perm(v, k):
+    """Cyclic permutation taking coordinate k to z (a rotation: cross products keep)."""
+    if k == 2:
+        return v
+    if k == 0:
+        return (v[1], v[2], v[0])
+    return (v[2], v[0], v[1])
+
+
+def _unperm(v, k):
+    """Inverse of :func:`_perm`."""
+    if k == 2:
+        return v
+    if k == 0:
+        return (v[2], v[0], v[1])
+    return (v[1], v[2], v[0])
+
+
+def chi_norm(h, k, xa, xb):
+    """|chi| with chi_k = -(h_a chi_a + h_b chi_b) / h_k (eq. chiz), original coordinates."""
+    a, b = _OTHERS[k]
+    ck = (h[a] * xa + h[b] * xb) / h[k]
+    return math.sqrt(xa * xa + xb * xb + ck * ck)
+
+
+def _clamp_z(h, xa, xb, chi_min, chi_max):
+    """Scale [chi_x, chi_y] so that chi_min <= |chi| <= chi_max (observer._clamp), k = z."""
+    ck = (h[0] * xa + h[1] * xb) / h[2]
+    n = math.sqrt(xa * xa + xb * xb + ck * ck)
+    if n < 1e-12:                   # no direction left: restart along the first kept axis
+        xa, xb = chi_min, 0.0
+        ck = h[0] * xa / h[2]
+        n = math.sqrt(xa * xa + ck * ck)
+    s = min(max(n, chi_min), chi_max) / n
+    return xa * s, xb * s
+
+
+def _line(hh0, xa0, xb0, h0, h1, n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_min, chi_max,
+          F1):
+    """RK4 over one measurement interval for one line, in coordinates with k = z.
+
+    Inputs interpolated at every stage (nlerp for h, linear for the twist), H held from each
+    sub-step's start over its midpoint, the field at a sub-step's end reused as the next
+    one's start. ``F1``: the field at the interval's start if known (the previous interval's
+    end), else None. Returns (h_hat, chi_a, chi_b, failed, field at the end): a sub-step
+    that blows up restarts from the interval's initial state, as in observer.update.
+    """
+    hh, xa, xb = hh0, xa0, xb0
+    s2a = 2.0 * math.sqrt(alpha)
+    tau = dt / n_sub
+    ht, t6 = 0.5 * tau, tau / 6.0
+    isfinite = math.isfinite
+    failed = False
+    if F1 is None:
+        F1 = _field(_nlerp(h0, h1, 0.0), n0, o0, s2a, h_min, None)
+    for i in range(n_sub):
+        F0 = F1
+        s = (i + 0.5) / n_sub
+        Fm = _field(_nlerp(h0, h1, s), _lerp(n0, n1, s), _lerp(o0, o1, s), s2a, h_min, F0[1])
+        s = (i + 1.0) / n_sub
+        he = _nlerp(h0, h1, s)
+        F1 = _field(he, _lerp(n0, n1, s), _lerp(o0, o1, s), s2a, h_min, None)
+        d1, c1a, c1b = _eval(F0, alpha, hh, xa, xb)
+        d2, c2a, c2b = _eval(Fm, alpha, (hh[0] + ht * d1[0], hh[1] + ht * d1[1],
+                                         hh[2] + ht * d1[2]), xa + ht * c1a, xb + ht * c1b)
+        d3, c3a, c3b = _eval(Fm, alpha, (hh[0] + ht * d2[0], hh[1] + ht * d2[1],
+                                         hh[2] + ht * d2[2]), xa + ht * c2a, xb + ht * c2b)
+        d4, c4a, c4b = _eval(F1, alpha, (hh[0] + tau * d3[0], hh[1] + tau * d3[1],
+                                         hh[2] + tau * d3[2]), xa + tau * c3a, xb + tau * c3b)
+        nh = (hh[0] + t6 * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0]),
+              hh[1] + t6 * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1]),
+              hh[2] + t6 * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2]))
+        na = xa + t6 * (c1a + 2.0 * c2a + 2.0 * c3a + c4a)
+        nb = xb + t6 * (c1b + 2.0 * c2b + 2.0 * c3b + c4b)
+        # h_hat tracks a unit vector: far from it, the step has blown up
+        e0, e1, e2 = nh[0] - he[0], nh[1] - he[1], nh[2] - he[2]
+        ok = isfinite(na) and isfinite(nb) and e0 * e0 + e1 * e1 + e2 * e2 < 1.0
+        if ok:
+            hh = nh
+        else:
+            hh, na, nb = hh0, xa0, xb0
+        xa, xb = _clamp_z(he, na, nb, chi_min, chi_max)
+        failed = not ok
+    return hh, xa, xb, failed, F1
+
+
+def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, max_substep,
+                    hysteresis, h_min, chi_min, chi_max, memo):
+    """LineObserver.update for a few lines on Python floats; see :mod:`observer`.
+
+    h_hat, chi_ab, h0, h1: per-line lists; ks: eliminated indices; tw0, tw1: (nu, omega) at
+    the interval's ends, one pair for all lines or (``per_line``) lists of them. ``memo``:
+    the fields at the ends of the previous interval, keyed by everything they depend on
+    (k, h, nu, omega, alpha, h_min), so that consecutive intervals build the shared one once
+    (a hit gives the same floats as building it). Returns the new (h_hat, chi_ab, ks,
+    failed) lists and the new memo; ValueError if every line failed.
+    """
+    n = len(ks)
+    h1 = [b if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= 0 else (-b[0], -b[1], -b[2])
+          for a, b in zip(h0, h1)]
+    # sub-steps as in LineObserver._stiffness, over all lines
+    if per_line:
+        nu = max(abs(v) for t in (tw0, tw1) for r in t[0] for v in r)
+        om = max(abs(v) for t in (tw0, tw1) for r in t[1] for v in r)
+    else:
+        nu = max(map(abs, tw0[0] + tw1[0]))
+        om = max(map(abs, tw0[1] + tw1[1]))
+    chi = max([chi_norm(h, k, c[0], c[1]) for h, k, c in zip(h1, ks, chi_ab)])
+    stiff = 2.0 * math.sqrt(3.0) * (math.sqrt(3.0 * alpha) * nu + nu * chi * chi + 0.5 * om)
+    n_sub = max(1, math.ceil(dt / max_substep - 1e-9), math.ceil(dt * stiff / 2.0))
+    out_h, out_c, failed = [], [], []
+    new_memo = {}
+    for i in range(n):
+        k = ks[i]
+        if per_line:
+            n0, o0, n1, o1 = tw0[0][i], tw0[1][i], tw1[0][i], tw1[1][i]
+        else:
+            (n0, o0), (n1, o1) = tw0, tw1
+        xa, xb = chi_ab[i]
+        if k == 1:                        # kept (x, z) become (z', x') after the rotation
+            xa, xb = xb, xa
+        start = memo.get((k, tuple(h0[i]), tuple(n0), tuple(o0), alpha, h_min))
+        hh, xa, xb, f, F = _line(_perm(h_hat[i], k), xa, xb, _perm(h0[i], k),
+                                 _perm(h1[i], k), _perm(n0, k), _perm(o0, k), _perm(n1, k),
+                                 _perm(o1, k), n_sub, dt, alpha, h_min, chi_min, chi_max, start)
+        new_memo[(k, tuple(h1[i]), tuple(n1), tuple(o1), alpha, h_min)] = F
+        out_h.append(_unperm(hh, k))
+        out_c.append((xb, xa) if k == 1 else (xa, xb))
+        failed.append(f)
+    if all(failed):
+        raise ValueError('observer diverged to non-finite values on every line; state '
+                         'left unchanged (time step too large for the gains?)')
+    # switching with hysteresis (observer._switch): chi is kept, expanded with h1
+    ks = list(ks)
+    hyst = 1.0 + hysteresis
+    for i, h in enumerate(h1):
+        a = list(map(abs, h))
+        best = a.index(max(a))
+        k = ks[i]
+        if best != k and a[best] > hyst * a[k]:
+            c = [0.0, 0.0, 0.0]
+            o = _OTHERS[k]
+            c[o[0]], c[o[1]] = out_c[i]
+            c[k] = -(h[o[0]] * c[o[0]] + h[o[1]] * c[o[1]]) / h[k]
+            o = _OTHERS[best]
+            out_c[i] = (c[o[0]], c[o[1]])
+            ks[i] = best
+    return out_h, out_c, ks, failed, new_memo
+
+
+# --- pseudo-inverses (control.pinv semantics: singular values below
+#     max(rcond * sigma_max, atol) are zero) ---------------------------------------------
+
+def pinv_rows2(j0, j1, rcond, atol):
+    """Pseudo-inverse of the 2x3 matrix with rows j0, j1; returns its two columns.
+
+    Gram-Schmidt on the rows (a QR of J^T, the longer row first), so the rank decision and
+    the inverse cost cond(J) eps, not cond(J)^2 eps as through J J^T.
+    """
+    n0 = math.sqrt(j0[0] * j0[0] + j0[1] * j0[1] + j0[2] * j0[2])
+    n1 = math.sqrt(j1[0] * j1[0] + j1[1] * j1[1] + j1[2] * j1[2])
+    swap = n1 > n0
+    if swap:
+        j0, j1, n0, n1 = j1, j0, n1, n0
+    if n0 <= atol:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    q0, q1, q2 = j0[0] / n0, j0[1] / n0, j0[2] / n0
+    r01 = q0 * j1[0] + q1 * j1[1] + q2 * j1[2]
+    w0, w1, w2 = j1[0] - r01 * q0, j1[1] - r01 * q1, j1[2] - r01 * q2
+    r11 = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    # singular values of R = [[n0, r01], [0, r11]] (J = R^T Q^T)
+    f = n0 * n0 + r01 * r01 + r11 * r11
+    det = n0 * r11
+    s_max = math.sqrt(0.5 * (f + math.sqrt(max(f * f - 4.0 * det * det, 0.0))))
+    s_min = det / s_max
+    if s_min > max(rcond * s_max, atol):
+        # J^+ = Q R^-T
+        a = r01 / (n0 * r11 * r11)
+        c0 = (q0 / n0 - a * w0, q1 / n0 - a * w1, q2 / n0 - a * w2)
+        b = 1.0 / (r11 * r11)
+        c1 = (b * w0, b * w1, b * w2)
+    else:
+        # rank 1: J^+ = v u^T / s, u the top eigenvector of J J^T = R^T R, v = J^T u / s
+        t = s_max * s_max
+        m00, m01, m11 = n0 * n0, n0 * r01, r01 * r01 + r11 * r11
+        ua, ub = (m01, t - m00) if abs(t - m00) > abs(t - m11) else (t - m11, m01)
+        un = math.hypot(ua, ub)
+        ua, ub = (ua / un, ub / un) if un > 0.0 else (1.0, 0.0)
+        va = (n0 * ua + r01 * ub) / t
+        vb = ub / t
+        v0, v1, v2 = va * q0 + vb * w0, va * q1 + vb * w1, va * q2 + vb * w2
+        c0 = (v0 * ua, v1 * ua, v2 * ua)
+        c1 = (v0 * ub, v1 * ub, v2 * ub)
+    return (c1, c0) if swap else (c0, c1)
+
+
+def _inv3(m00, m01, m02, m11, m12, m22):
+    """Inverse of a symmetric 3x3 matrix by the adjugate (6 unique entries in and out)."""
+    A = m11 * m22 - m12 * m12
+    B = m12 * m02 - m01 * m22
+    C = m01 * m12 - m11 * m02
+    det = m00 * A + m01 * B + m02 * C
+    return (A / det, B / det, C / det, (m00 * m22 - m02 * m02) / det,
+            (m02 * m01 - m00 * m12) / det, (m00 * m11 - m01 * m01) / det)
+
+
+def _eigvec(m00, m01, m02, m11, m12, m22, lam):
+    """Unit eigenvector of a symmetric 3x3 matrix for a simple eigenvalue lam."""
+    a0, a1, a2 = m00 - lam, m11 - lam, m22 - lam
+    best, bn = (1.0, 0.0, 0.0), 0.0
+    for c in ((m01 * m12 - m02 * a1, m02 * m01 - a0 * m12, a0 * a1 - m01 * m01),
+              (m01 * a2 - m02 * m12, m02 * m02 - a0 * a2, a0 * m12 - m01 * m02),
+              (a1 * a2 - m12 * m12, m12 * m02 - m01 * a2, m01 * m12 - a1 * m02)):
+        n = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+        if n > bn:
+            best, bn = c, n
+    n = math.sqrt(bn) if bn > 0.0 else 1.0
+    return best[0] / n, best[1] / n, best[2] / n
+
+
+def pinv_sym3(m00, m01, m02, m11, m12, m22, rcond, atol):
+    """Pseudo-inverse of a symmetric positive semi-definite 3x3 matrix (6 unique entries).
+
+    Eigenvalues in closed form (trigonometric); directions of eigenvalues under the cutoff
+    are removed before inverting the rest.
+    """
+    p1 = m01 * m01 + m02 * m02 + m12 * m12
+    q = (m00 + m11 + m22) / 3.0
+    a0, a1, a2 = m00 - q, m11 - q, m22 - q
+    p = math.sqrt((a0 * a0 + a1 * a1 + a2 * a2 + 2.0 * p1) / 6.0)
+    if p <= 1e-15 * abs(q):                       # a multiple of I
+        return (1.0 / q, 0.0, 0.0, 1.0 / q, 0.0, 1.0 / q) if q > atol else (0.0,) * 6
+    det = (a0 * (a1 * a2 - m12 * m12) - m01 * (m01 * a2 - m12 * m02)
+           + m02 * (m01 * m12 - a1 * m02)) / (p * p * p)
+    phi = math.acos(min(1.0, max(-1.0, 0.5 * det))) / 3.0
+    e1 = q + 2.0 * p * math.cos(phi)
+    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    e2 = 3.0 * q - e1 - e3
+    cut = max(rcond * abs(e1), atol)
+    if e3 > cut:
+        return _inv3(m00, m01, m02, m11, m12, m22)
+    if e1 <= cut:
+        return (0.0,) * 6
+    if e2 <= cut:                                 # rank 1: v v^T / e1
+        v0, v1, v2 = _eigvec(m00, m01, m02, m11, m12, m22, e1)
+        s = 1.0 / e1
+        return (s * v0 * v0, s * v0 * v1, s * v0 * v2, s * v1 * v1, s * v1 * v2, s * v2 * v2)
+    # rank 2: give the null direction n eigenvalue 1, invert, take n n^T off again
+    n0, n1, n2 = _eigvec(m00, m01, m02, m11, m12, m22, e3)
+    lo = e3 - 1.0
+    i00, i01, i02, i11, i12, i22 = _inv3(m00 - lo * n0 * n0, m01 - lo * n0 * n1,
+                                         m02 - lo * n0 * n2, m11 - lo * n1 * n1,
+                                         m12 - lo * n1 * n2, m22 - lo * n2 * n2)
+    return (i00 - n0 * n0, i01 - n0 * n1, i02 - n0 * n2, i11 - n1 * n1, i12 - n1 * n2,
+            i22 - n2 * n2)
+
+
+def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_dot_max,
+                rcond, atol):
+    """ActiveLaw.command for the N lines of one camera; see :mod:`control`.
+
+    h, chi: lists of 3-vectors; ks: eliminated indices (None: argmax |h|); u: u_lin padded
+    to 3 entries; P, Q, S: the actuation maps padded to 3x3 (zero columns), row-major
+    9-tuples. Zero padding is exact: padded columns give zero rows and columns in G and J,
+    which the pseudo-inverses leave at zero. Returns (nu, omega, u_ang, u_dot, sigma2,
+    (J0, J1), h_dot per line), u_ang and u_dot padded to 3, or None if an h is not unit or
+    a chi not finite (the caller's checks then raise).
+    """
+    for (x, y, z), c in zip(h, chi):
+        if not (abs(x * x + y * y + z * z - 1.0) <= 1e-6 and math.isfinite(c[0] + c[1] + c[2])):
+            return None
+    if ks is None:
+        ks = [a.index(max(a)) for a in (list(map(abs, v)) for v in h)]
+    P00, P01, P02, P10, P11, P12, P20, P21, P22 = P
+    Q00, Q01, Q02, Q10, Q11, Q12, Q20, Q21, Q22 = Q
+    S00, S01, S02, S10, S11, S12, S20, S21, S22 = S
+    N = len(h)
+    # G = sum_i B_ang^T B_ang, M = sum_i B_ang^T B_lin (module docstring), symmetric G
+    G00 = N * (S00 * S00 + S10 * S10 + S20 * S20)
+    G01 = N * (S00 * S01 + S10 * S11 + S20 * S21)
+    G02 = N * (S00 * S02 + S10 * S12 + S20 * S22)
+    G11 = N * (S01 * S01 + S11 * S11 + S21 * S21)
+    G12 = N * (S01 * S02 + S11 * S12 + S21 * S22)
+    G22 = N * (S02 * S02 + S12 * S12 + S22 * S22)
+    M = [0.0] * 9
+    terms = []
+    for (hx, hy, hz), (cx, cy, cz) in zip(h, chi):
+        x0, x1, x2 = hy * cz - hz * cy, hz * cx - hx * cz, hx * cy - hy * cx     # h x chi
+        m0, m1, m2 = hy * x2 - hz * x1, hz * x0 - hx * x2, hx * x1 - hy * x0   # h x (h x chi)
+        n2 = x0 * x0 + x1 * x1 + x2 * x2
+        g = (P00 * hx + P10 * hy + P20 * hz, P01 * hx + P11 * hy + P21 * hz,
+             P02 * hx + P12 * hy + P22 * hz)
+        q = (Q00 * hx + Q10 * hy + Q20 * hz, Q01 * hx + Q11 * hy + Q21 * hz,
+             Q02 * hx + Q12 * hy + Q22 * hz)
+        sh0, sh1, sh2 = (S00 * hx + S10 * hy + S20 * hz, S01 * hx + S11 * hy + S21 * hz,
+                         S02 * hx + S12 * hy + S22 * hz)
+        sm0, sm1, sm2 = (S00 * m0 + S10 * m1 + S20 * m2, S01 * m0 + S11 * m1 + S21 * m2,
+                         S02 * m0 + S12 * m1 + S22 * m2)
+        q0, q1, q2 = q
+        G00 += -sh0 * sh0 + 2.0 * sm0 * q0 + n2 * q0 * q0
+        G01 += -sh0 * sh1 + sm0 * q1 + q0 * sm1 + n2 * q0 * q1
+        G02 += -sh0 * sh2 + sm0 * q2 + q0 * sm2 + n2 * q0 * q2
+        G11 += -sh1 * sh1 + 2.0 * sm1 * q1 + n2 * q1 * q1
+        G12 += -sh1 * sh2 + sm1 * q2 + q1 * sm2 + n2 * q1 * q2
+        G22 += -sh2 * sh2 + 2.0 * sm2 * q2 + n2 * q2 * q2
+        r0, r1, r2 = sm0 + n2 * q0, sm1 + n2 * q1, sm2 + n2 * q2
+        g0, g1, g2 = g
+        M[0] += r0 * g0
+        M[1] += r0 * g1
+        M[2] += r0 * g2
+        M[3] += r1 * g0
+        M[4] += r1 * g1
+        M[5] += r1 * g2
+        M[6] += r2 * g0
+        M[7] += r2 * g1
+        M[8] += r2 * g2
+        terms.append((g, q, x0, x1, x2))
+    # least-squares hold of the normals: u_ang = C u_lin, C = -G^+ M
+    if N == 1 and S == _I3 and not any(Q):
+        # one line in 6 dof: G = I - h h^T is a projector, its own pseudo-inverse
+        a00, a01, a02, a11, a12, a22 = G00, G01, G02, G11, G12, G22
+    else:
+        a00, a01, a02, a11, a12, a22 = pinv_sym3(G00, G01, G02, G11, G12, G22, rcond, atol)
+    C = (-(a00 * M[0] + a01 * M[3] + a02 * M[6]), -(a00 * M[1] + a01 * M[4] + a02 * M[7]),
+         -(a00 * M[2] + a01 * M[5] + a02 * M[8]),
+         -(a01 * M[0] + a11 * M[3] + a12 * M[6]), -(a01 * M[1] + a11 * M[4] + a12 * M[7]),
+         -(a01 * M[2] + a11 * M[5] + a12 * M[8]),
+         -(a02 * M[0] + a12 * M[3] + a22 * M[6]), -(a02 * M[1] + a12 * M[4] + a22 * M[7]),
+         -(a02 * M[2] + a12 * M[5] + a22 * M[8]))
+    u0, u1, u2 = u
+    w0 = C[0] * u0 + C[1] * u1 + C[2] * u2
+    w1 = C[3] * u0 + C[4] * u1 + C[5] * u2
+    w2 = C[6] * u0 + C[7] * u1 + C[8] * u2
+    nu0 = P00 * u0 + P01 * u1 + P02 * u2 + Q00 * w0 + Q01 * w1 + Q02 * w2
+    nu1 = P10 * u0 + P11 * u1 + P12 * u2 + Q10 * w0 + Q11 * w1 + Q12 * w2
+    nu2 = P20 * u0 + P21 * u1 + P22 * u2 + Q20 * w0 + Q21 * w1 + Q22 * w2
+    om0 = S00 * w0 + S01 * w1 + S02 * w2
+    om1 = S10 * w0 + S11 * w1 + S12 * w2
+    om2 = S20 * w0 + S21 * w1 + S22 * w2
+    # mean eigenvalues, mean Jacobian w.r.t. u_lin (J_nu A, h^T A = g + C^T q), drift
+    s1 = s2 = dr0 = dr1 = 0.0
+    J00 = J01 = J02 = J10 = J11 = J12 = 0.0
+    h_dot = []
+    for (hx, hy, hz), k, (g, q, x0, x1, x2) in zip(h, ks, terms):
+        p = nu0 * hx + nu1 * hy + nu2 * hz
+        hk = hx if k == 0 else (hy if k == 1 else hz)
+        ihk2 = 1.0 / (hk * hk)
+        pp = p * p
+        s1 += pp
+        s2 += pp * ihk2
+        q0, q1, q2 = q
+        tp = 2.0 * p
+        t0 = tp * (g[0] + C[0] * q0 + C[3] * q1 + C[6] * q2)
+        t1 = tp * (g[1] + C[1] * q0 + C[4] * q1 + C[7] * q2)
+        t2 = tp * (g[2] + C[2] * q0 + C[5] * q1 + C[8] * q2)
+        J00 += t0
+        J01 += t1
+        J02 += t2
+        J10 += t0 * ihk2
+        J11 += t1 * ihk2
+        J12 += t2 * ihk2
+        hd = (p * x0 + om1 * hz - om2 * hy, p * x1 + om2 * hx - om0 * hz,
+              p * x2 + om0 * hy - om1 * hx)
+        h_dot.append(hd)
+        d1 = tp * (nu0 * hd[0] + nu1 * hd[1] + nu2 * hd[2])
+        dr0 += d1
+        dr1 += d1 * ihk2 - tp * p * ihk2 / hk * hd[k]
+    inv_n = 1.0 / N
+    sigma2 = (s1 * inv_n, s2 * inv_n)
+    J0 = (J00 * inv_n, J01 * inv_n, J02 * inv_n)
+    J1 = (J10 * inv_n, J11 * inv_n, J12 * inv_n)
+    e0 = k1 * (sigma_des[0] - sigma2[0]) - ff * dr0 * inv_n
+    e1 = k1 * (sigma_des[1] - sigma2[1]) - ff * dr1 * inv_n
+    c0, c1 = pinv_rows2(J0, J1, rcond, atol)
+    # u_dot = J^+ e + s k2 (I - J^+ J) u
+    ju0 = J0[0] * u0 + J0[1] * u1 + J0[2] * u2
+    ju1 = J1[0] * u0 + J1[1] * u1 + J1[2] * u2
+    sk = sign * k2
+    ud = [c0[j] * e0 + c1[j] * e1 + sk * (u[j] - c0[j] * ju0 - c1[j] * ju1) for j in range(3)]
+    if math.isfinite(nu_max):
+        nrm = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        if nrm >= (1 - 1e-6) * nu_max and u0 * ud[0] + u1 * ud[1] + u2 * ud[2] > 0:
+            # on the speed limit: the regulation restricted to the tangent plane
+            n = max(nrm, 1e-300)
+            v0, v1, v2 = u0 / n, u1 / n, u2 / n
+            jw0 = J0[0] * v0 + J0[1] * v1 + J0[2] * v2
+            jw1 = J1[0] * v0 + J1[1] * v1 + J1[2] * v2
+            t0, t1 = pinv_rows2((J0[0] - jw0 * v0, J0[1] - jw0 * v1, J0[2] - jw0 * v2),
+                                (J1[0] - jw1 * v0, J1[1] - jw1 * v1, J1[2] - jw1 * v2),
+                                rcond, atol)
+            y = [t0[j] * e0 + t1[j] * e1 for j in range(3)]
+            vy = v0 * y[0] + v1 * y[1] + v2 * y[2]
+            ud = [y[0] - vy * v0, y[1] - vy * v1, y[2] - vy * v2]
+    nrm = math.sqrt(ud[0] * ud[0] + ud[1] * ud[1] + ud[2] * ud[2])
+    sc = min(1.0, nu_dot_max / max(nrm, 1e-300))
+    return ((nu0, nu1, nu2), (om0, om1, om2), (w0, w1, w2),
+            (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot)
+
+
+def chi_line(h, k, xa, xb):
+    """Full chi of one line (eq. chiz) from its kept coordinates, with h normalised."""
+    n = math.sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2])
+    hn = (h[0] / n, h[1] / n, h[2] / n)
+    a, b = _OTHERS[k]
+    c = [0.0, 0.0, 0.0]
+    c[a], c[b] = xa, xb
+    c[k] = -(hn[a] * xa + hn[b] * xb) / hn[k]
+    return c, hn
