@@ -30,6 +30,28 @@ _OTHERS = ((1, 2), (0, 2), (0, 1))
 _I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
+#: Most RK4 sub-steps one interval may take; more means a twist or gap out of range.
+MAX_SUBSTEPS = 10000
+
+
+def n_substeps(dt, max_substep, alpha, nu, om, chi):
+    """Number of RK4 sub-steps for an interval dt (both observer paths use this rule).
+
+    nu, om: largest |component| of the twists, chi: largest |chi| over the lines. The error
+    dynamics scale with 2 sqrt(alpha) sigma_2 <= 2 sqrt(3 alpha) |nu| (h_k^2 >= 1/3), the
+    quadratic term of eq. (chidyn) with 2 |nu| |chi|^2, rotation with |omega|; RK4 is stable
+    for rate * step below about 2.8, so a step of 2 / rate is kept, and at most max_substep.
+    """
+    nu, om = math.sqrt(3.0) * nu, math.sqrt(3.0) * om
+    rate = 2.0 * math.sqrt(3.0 * alpha) * nu + 2.0 * nu * chi * chi + om
+    n = max(dt / max_substep - 1e-9, 0.5 * dt * rate)
+    if not n <= MAX_SUBSTEPS:
+        raise ValueError(f'an interval of {dt:g} s would need {n:.3g} RK4 sub-steps (limit '
+                         f'{MAX_SUBSTEPS}): twist (|nu| {nu:.3g}, |omega| {om:.3g}) or time '
+                         'step out of range for the gains')
+    return max(1, math.ceil(n))
+
+
 def _field(h, nu, om, s2a, h_min, H):
     """Observer vector field of one line for fixed inputs (h, nu, omega), eq. (obs_z).
 
@@ -192,7 +214,6 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
     n = len(ks)
     h1 = [b if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= 0 else (-b[0], -b[1], -b[2])
           for a, b in zip(h0, h1)]
-    # sub-steps as in LineObserver._stiffness, over all lines
     if per_line:
         nu = max(abs(v) for t in (tw0, tw1) for r in t[0] for v in r)
         om = max(abs(v) for t in (tw0, tw1) for r in t[1] for v in r)
@@ -200,8 +221,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         nu = max(map(abs, tw0[0] + tw1[0]))
         om = max(map(abs, tw0[1] + tw1[1]))
     chi = max([chi_norm(h, k, c[0], c[1]) for h, k, c in zip(h1, ks, chi_ab)])
-    stiff = 2.0 * math.sqrt(3.0) * (math.sqrt(3.0 * alpha) * nu + nu * chi * chi + 0.5 * om)
-    n_sub = max(1, math.ceil(dt / max_substep - 1e-9), math.ceil(dt * stiff / 2.0))
+    n_sub = n_substeps(dt, max_substep, alpha, nu, om, chi)
     out_h, out_c, failed = [], [], []
     new_memo = {}
     for i in range(n):

@@ -207,8 +207,10 @@ class LineObserver:
         nu1, om1 = (check_finite('twist1', x) for x in twist1)
         # keep the sign of h continuous across the interval (h and -h are the same plane)
         h1 = np.where(np.sum(h0 * h1, -1, keepdims=True) < 0, -h1, h1)
-        n_sub = max(1, int(np.ceil(dt / self.max_substep - 1e-9)),
-                    int(np.ceil(dt * self._stiffness(nu0, om0, nu1, om1, h1) / 2.0)))
+        n_sub = kernels.n_substeps(
+            dt, self.max_substep, self.alpha, max(np.abs(nu0).max(), np.abs(nu1).max()),
+            max(np.abs(om0).max(), np.abs(om1).max()),
+            float(np.max(self._chi_norm(self.chi_ab, h1), initial=0.0)))
         tau = dt / n_sub
 
         def inputs(s):
@@ -254,18 +256,6 @@ class LineObserver:
         self.chi_ab = np.array(chi_ab)
         self.k = np.array(k, dtype=np.intp)
         self.failed = np.array(failed)
-
-    def _stiffness(self, nu0, om0, nu1, om1, h):
-        """Bound on the field's rates (1/s), so that RK4 sub-steps stay stable.
-
-        The error dynamics scale with 2 sqrt(alpha) sigma_2 <= 2 sqrt(3 alpha) |nu| (h_k^2 >=
-        1/3), the quadratic term of eq. (chidyn) with 2 |nu| |chi|^2, rotation with |omega|;
-        RK4 is stable for rate * step below about 2.8, so a step of 2 / rate is kept.
-        """
-        nu = max(np.abs(nu0).max(), np.abs(nu1).max()) * np.sqrt(3.0)
-        om = max(np.abs(om0).max(), np.abs(om1).max()) * np.sqrt(3.0)
-        chi2 = float(np.max(self._chi_norm(self.chi_ab, h), initial=0.0)) ** 2
-        return 2.0 * np.sqrt(3.0 * self.alpha) * nu + 2.0 * nu * chi2 + om
 
     def _chi_norm(self, chi_ab, h):
         """|chi| with chi_k = -(h_a chi_a + h_b chi_b) / h_k (eq. chiz), shape (N, 1)."""

@@ -1,0 +1,206 @@
+"""The scalar kernels agree with the numpy reference (observer, law, pseudo-inverses)."""
+
+import numpy as np
+import pytest
+
+from active_sfm_lines import kernels
+from active_sfm_lines.control import ActiveLaw, pinv, Planar
+from active_sfm_lines.observer import LineObserver
+
+
+def _unit(rng, n):
+    h = rng.normal(size=(n, 3))
+    return h / np.linalg.norm(h, axis=-1, keepdims=True)
+
+
+def _pair(alpha=2000.0, max_substep=0.005, chi_max=20.0):
+    a = LineObserver(alpha, max_substep, chi_max=chi_max)
+    b = LineObserver(alpha, max_substep, chi_max=chi_max)
+    b.use_kernels = False
+    return a, b
+
+
+def _same_state(a, b, tol):
+    np.testing.assert_allclose(a.h_hat, b.h_hat, rtol=0, atol=tol)
+    np.testing.assert_allclose(a.chi_ab, b.chi_ab, rtol=0, atol=tol)
+    np.testing.assert_array_equal(a.k, b.k)
+    np.testing.assert_array_equal(a.failed, b.failed)
+    np.testing.assert_allclose(a.chi(), b.chi(), rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_observer_kernel_matches_numpy_over_a_sequence(seed):
+    """Many consecutive intervals (the memo of shared fields in use), every k, switches."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 6))
+    h = _unit(rng, n)
+    chi = np.cross(h, rng.normal(size=(n, 3)))
+    a, b = _pair(alpha=float(rng.choice([5.0, 300.0, 2000.0])), max_substep=0.01)
+    a.reset(h, chi)
+    b.reset(h, chi)
+    ks = set(a.k.tolist())
+    switched = 0
+    tw = (rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.3)
+    for _ in range(60):
+        # a fast drift of the normals, so that the eliminated coordinate changes
+        h1 = h + 0.08 * rng.normal(size=(n, 3))
+        h1 /= np.linalg.norm(h1, axis=-1, keepdims=True)
+        tw1 = (tw[0] + 0.05 * rng.normal(size=3), tw[1] + 0.05 * rng.normal(size=3))
+        k0 = a.k.copy()
+        a.update(h, h1, tw, tw1, 1 / 30)
+        b.update(h, h1, tw, tw1, 1 / 30)
+        _same_state(a, b, 1e-12)
+        switched += int(np.sum(a.k != k0))
+        ks |= set(a.k.tolist())
+        h, tw = h1, tw1
+    assert switched > 0
+    if seed == 0:
+        assert ks == {0, 1, 2}
+
+
+def test_observer_kernel_per_line_twists_and_clamp():
+    rng = np.random.default_rng(7)
+    h = _unit(rng, 4)
+    chi = np.cross(h, rng.normal(size=(4, 3))) * 50.0      # beyond chi_max: clamped
+    a, b = _pair(chi_max=5.0)
+    a.reset(h, chi)
+    b.reset(h, chi)
+    h1 = h + 0.01 * rng.normal(size=(4, 3))
+    h1 /= np.linalg.norm(h1, axis=-1, keepdims=True)
+    tw0 = (rng.normal(size=(4, 3)), rng.normal(size=(4, 3)))
+    tw1 = (rng.normal(size=(4, 3)), rng.normal(size=(4, 3)))
+    a.update(h, -h1, tw0, tw1, 0.02)              # -h1: the same planes, sign flipped
+    b.update(h, -h1, tw0, tw1, 0.02)
+    _same_state(a, b, 1e-12)
+    assert np.all(np.linalg.norm(a.chi(), axis=-1) <= 5.0 + 1e-9)
+
+
+def test_observer_kernel_failure_keeps_state_like_numpy(monkeypatch):
+    """A blow-up on one line keeps its state and is reported; on all lines it raises."""
+    h = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    chi = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    a, b = _pair(alpha=1e12, max_substep=10.0)
+    a.reset(h, chi)
+    b.reset(h, chi)
+    tw = (np.array([[0.0, 0, 1.0], [0.0, 0, 0]]), np.zeros((2, 3)))
+    # one sub-step where thousands are due: the moving line blows up, the other does not
+    monkeypatch.setattr(kernels, 'n_substeps', lambda *args: 1)
+    a.update(h, h, tw, tw, 1.0)
+    b.update(h, h, tw, tw, 1.0)
+    _same_state(a, b, 1e-12)
+    assert a.failed.tolist() == [True, False]
+    tw_all = (np.array([[0.0, 0, 1.0], [1.0, 0.0, 0.0]]), np.zeros((2, 3)))
+    for obs in (a, b):
+        before = obs.chi_ab.copy()
+        with pytest.raises(ValueError, match='every line'):
+            obs.update(h, h, tw_all, tw_all, 1.0)
+        np.testing.assert_array_equal(obs.chi_ab, before)
+
+
+def test_observer_kernel_memo_is_exact():
+    """Reusing the previous interval's end field gives the same floats as rebuilding it."""
+    rng = np.random.default_rng(3)
+    h0, h1, h2 = (_unit(rng, 3) for _ in range(3))
+    chi = np.cross(h0, rng.normal(size=(3, 3)))
+    tw = (rng.normal(size=3), rng.normal(size=3))
+    a, b = _pair()
+    a.reset(h0, chi)
+    b.reset(h0, chi)
+    b.use_kernels = True
+    a.update(h0, h1, tw, tw, 0.01)
+    b.update(h0, h1, tw, tw, 0.01)
+    b._memo = {}                                    # b rebuilds every field
+    a.update(h1, h2, tw, tw, 0.01)
+    b.update(h1, h2, tw, tw, 0.01)
+    np.testing.assert_array_equal(a.h_hat, b.h_hat)
+    np.testing.assert_array_equal(a.chi_ab, b.chi_ab)
+
+
+def test_observer_kernel_bad_input_raises_as_numpy():
+    h = np.array([[0.0, 0.0, 1.0]])
+    obs = LineObserver()
+    obs.reset(h, [[0.5, 0.0, 0.0]])
+    tw = (np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match='h1'):
+        obs.update(h, [[0.0, 0.0, 2.0]], tw, tw, 0.01)
+    with pytest.raises(ValueError, match='twist0'):
+        obs.update(h, h, (np.array([np.nan, 0, 0]), np.zeros(3)), tw, 0.01)
+    with pytest.raises(ValueError, match='time step'):
+        obs.update(h, h, tw, tw, 0.0)
+    with pytest.raises(ValueError, match='expected 1 normals'):
+        obs.update(np.vstack([h, h]), np.vstack([h, h]), tw, tw, 0.01)
+    # finite but absurd: refused instead of integrating for ever
+    for use in (True, False):
+        obs.use_kernels = use
+        with pytest.raises(ValueError, match='sub-steps'):
+            obs.update(h, h, (np.array([1e200, 0, 0]), np.zeros(3)), tw, 0.01)
+
+
+@pytest.mark.parametrize('planar', [False, True])
+@pytest.mark.parametrize('variant', ['bounded', 'paper'])
+def test_law_kernel_matches_numpy(planar, variant):
+    rng = np.random.default_rng(11 + planar)
+    worst = 0.0
+    limited = 0
+    for trial in range(150):
+        n = int(rng.integers(1, 5))
+        h = _unit(rng, n)
+        chi = np.cross(h, rng.normal(size=(n, 3)))
+        nu_max = float(rng.choice([0.3, np.inf]))
+        sigma_des = (0.1, float(rng.uniform(0.1, 0.5)))
+        laws = [ActiveLaw(Planar() if planar else None, variant=variant, nu_max=nu_max,
+                          sigma_des=sigma_des) for _ in range(2)]
+        laws[1].use_kernels = False
+        u0 = rng.normal(size=2 if planar else 3)
+        u0 *= (0.3 if trial % 3 == 0 else rng.uniform(0.05, 0.5)) / np.linalg.norm(u0)
+        for law in laws:
+            law.reset(u0)
+        k = None if trial % 2 else np.argmax(np.abs(h), -1)
+        ca, cb = (law.command(h, chi, k) for law in laws)
+        assert ca.keys() == cb.keys()
+        for key in cb:
+            assert ca[key].shape == cb[key].shape, key
+            scale = 1.0 + np.max(np.abs(cb[key]))
+            worst = max(worst, float(np.max(np.abs(ca[key] - cb[key]))) / scale)
+        limited += int(nu_max < 1 and abs(np.linalg.norm(u0) - 0.3) < 1e-12)
+    assert worst < 1e-9
+    assert limited > 10              # the tangent-plane branch was exercised
+
+
+def test_law_kernel_bad_input_raises_as_numpy():
+    law = ActiveLaw()
+    law.reset(np.full(3, 0.2))
+    with pytest.raises(ValueError, match='h'):
+        law.command(np.array([[0.0, 0.0, 2.0]]), np.array([[0.1, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match='chi_hat'):
+        law.command(np.array([[0.0, 0.0, 1.0]]), np.array([[np.inf, 0.0, 0.0]]))
+
+
+def test_pinv_rows2_matches_numpy_including_rank_one():
+    rng = np.random.default_rng(5)
+    cases = [rng.normal(size=(2, 3)) for _ in range(200)]
+    cases += [np.outer(rng.normal(size=2), rng.normal(size=3)) for _ in range(50)]   # rank 1
+    cases += [np.array([[0.0, 0, 0], [1.0, 2, 3]]), np.zeros((2, 3)),
+              np.array([[1.0, 0, 0], [1.0, 1e-9, 0]])]
+    for J in cases:
+        c0, c1 = kernels.pinv_rows2(J[0].tolist(), J[1].tolist(), 1e-6, 1e-12)
+        ref = pinv(J)
+        np.testing.assert_allclose(np.column_stack([c0, c1]), ref, rtol=1e-9,
+                                   atol=1e-9 * (1 + np.abs(ref).max()))
+
+
+def test_pinv_sym3_matches_numpy_including_rank_deficient():
+    rng = np.random.default_rng(6)
+    cases = []
+    for rank in (3, 2, 1, 0):
+        for _ in range(60):
+            V = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+            lam = np.sort(rng.uniform(0.1, 3.0, 3))[::-1] * (np.arange(3) < rank)
+            cases.append((V * lam) @ V.T)
+    cases += [np.eye(3), 2.0 * np.eye(3), np.diag([1.0, 1.0, 0.0])]
+    for G in cases:
+        out = kernels.pinv_sym3(*G[np.triu_indices(3)].tolist(), 1e-6, 1e-12)
+        P = np.zeros((3, 3))
+        P[np.triu_indices(3)] = out
+        P = P + np.triu(P, 1).T
+        np.testing.assert_allclose(P, pinv(G), rtol=0, atol=1e-9)
