@@ -52,6 +52,14 @@ from .base import Extrinsic
 from .geometry import check_finite, check_unit, skew
 
 VARIANTS = ('bounded', 'paper')
+_F64 = np.dtype(float)
+
+
+def _floats(x):
+    """``x`` as nested lists of Python floats (ValueError/TypeError if not numeric)."""
+    if type(x) is np.ndarray and x.dtype is _F64:
+        return x.tolist()
+    return np.asarray(x, float).tolist()
 
 
 def pinv(A, rcond=1e-6, atol=1e-12):
@@ -167,6 +175,7 @@ class ActiveLaw:
         # the scalar kernel's copies: P, Q, S padded to 3x3 with zero columns
         self._pad = tuple(tuple(np.pad(M, ((0, 0), (0, 3 - M.shape[1]))).ravel().tolist())
                           for M in (self.P, self.Q, self.S))
+        self._n_ang = self.S.shape[1]
         #: use the scalar kernel for one camera's few lines (False: always numpy)
         self.use_kernels = max(self.P.shape[1], self.S.shape[1]) <= 3
         self.set_gains(k1=k1, k2=k2, sigma_des=sigma_des, variant=variant, nu_max=nu_max,
@@ -261,26 +270,38 @@ class ActiveLaw:
     def _command_scalar(self, h, chi_hat, k):
         """:meth:`command` through the scalar kernel, or None if the input is not for it."""
         try:
-            h, chi_hat = np.asarray(h, float), np.asarray(chi_hat, float)
+            hl, cl = _floats(h), _floats(chi_hat)
         except (TypeError, ValueError):
             return None
-        n = len(h) if h.ndim == 2 else 0
-        if h.shape != (n, 3) or chi_hat.shape != h.shape or not 0 < n <= kernels.MAX_LINES:
+        n = len(hl)
+        if not 0 < n <= kernels.MAX_LINES or len(cl) != n:
+            return None
+        try:
+            for (a, b, c), (d, e, f) in zip(hl, cl):   # n 3-vectors each, else not for us
+                pass
+        except (TypeError, ValueError):
             return None
         ks = None if k is None else np.broadcast_to(np.asarray(k, np.intp), (n,)).tolist()
         u = self.u_lin.tolist()
-        n_lin, n_ang = len(u), self.S.shape[1]
+        n_lin, n_ang = len(u), self._n_ang
         out = kernels.law_command(
-            h.tolist(), chi_hat.tolist(), ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1,
-            self.k2, self._sigma_des, self._sign, self.feedforward, self.nu_max,
-            self.nu_dot_max, self.rcond, 1e-12)
+            hl, cl, ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1, self.k2,
+            self._sigma_des, self._sign, self.feedforward, self.nu_max, self.nu_dot_max,
+            self.rcond, 1e-12)
         if out is None:
             return None
         nu, om, u_ang, ud, sigma2, J, h_dot = out
-        return {'nu': np.array(nu), 'omega': np.array(om),
-                'u': np.array(u + list(u_ang[:n_ang])), 'u_lin_dot': np.array(ud[:n_lin]),
-                'sigma2': np.array(sigma2), 'J': np.array([J[0][:n_lin], J[1][:n_lin]]),
-                'h_dot': np.array(h_dot)}
+        # one array, cut into the outputs (views that do not overlap)
+        flat = [*nu, *om, *u, *u_ang[:n_ang], *ud[:n_lin], *sigma2, *J[0][:n_lin],
+                *J[1][:n_lin]]
+        for hd in h_dot:
+            flat += hd
+        a = np.array(flat)
+        i = 6 + n_lin + n_ang
+        j = i + n_lin + 2
+        return {'nu': a[0:3], 'omega': a[3:6], 'u': a[6:i], 'u_lin_dot': a[i:i + n_lin],
+                'sigma2': a[i + n_lin:j], 'J': a[j:j + 2 * n_lin].reshape(2, n_lin),
+                'h_dot': a[j + 2 * n_lin:].reshape(n, 3)}
 
     def informative_direction(self, h):
         """Return the unit u_lin maximising the mean sigma_1^2 = mean (nu^T h_i)^2 per speed.
@@ -315,11 +336,14 @@ class ActiveLaw:
 
     def advance(self, u_lin_dot, dt):
         """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max."""
-        if self.u_lin.ndim == 1 and np.ndim(u_lin_dot) == 1:     # one camera: floats
-            u = [a + dt * b for a, b in zip(self.u_lin.tolist(), np.asarray(u_lin_dot).tolist())]
-            nrm = math.sqrt(sum(v * v for v in u))
-            s = min(1.0, self.nu_max / max(nrm, 1e-300))
-            self.u_lin = np.array([v * s for v in u])
+        d = np.asarray(u_lin_dot, float)
+        if self.u_lin.ndim == 1 and d.shape == self.u_lin.shape:    # one camera: floats
+            u = [a + dt * b for a, b in zip(self.u_lin.tolist(), d.tolist())]
+            nrm = math.sqrt(sum([v * v for v in u]))
+            if nrm > self.nu_max:
+                s = self.nu_max / nrm
+                u = [v * s for v in u]
+            self.u_lin = np.array(u)
             return self.u_lin
         u = self.u_lin + dt * u_lin_dot
         nrm = np.linalg.norm(u, axis=-1, keepdims=True)

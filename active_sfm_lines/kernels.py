@@ -28,6 +28,7 @@ MAX_LINES = 16
 
 _OTHERS = ((1, 2), (0, 2), (0, 1))
 _I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 #: Most RK4 sub-steps one interval may take; more means a twist or gap out of range.
@@ -88,14 +89,13 @@ def _field(h, nu, om, s2a, h_min, H):
              H02 * hx + H12 * hy + H22 * hz - (hx * wy - hy * wx)))
 
 
-def _eval(F, alpha, hh, xa, xb):
-    """(h_hat_dot, chi_ab_dot) of eq. (obs_z) at state (hh, [xa, xb]) for the field F."""
+def _eval(F, alpha, x, y, z, xa, xb):
+    """(h_hat_dot, chi_ab_dot) of eq. (obs_z), flat, at state ((x, y, z), [xa, xb])."""
     (oa0, oa1, oa2, ob0, ob1, ob2), (H00, H01, H02, H11, H12, H22), A, bv, c_h = F
-    x, y, z = hh
     q = bv[0] * xa + bv[1] * xb
-    return ((c_h[0] + oa0 * xa + ob0 * xb - (H00 * x + H01 * y + H02 * z),
-             c_h[1] + oa1 * xa + ob1 * xb - (H01 * x + H11 * y + H12 * z),
-             c_h[2] + oa2 * xa + ob2 * xb - (H02 * x + H12 * y + H22 * z)),
+    return (c_h[0] + oa0 * xa + ob0 * xb - (H00 * x + H01 * y + H02 * z),
+            c_h[1] + oa1 * xa + ob1 * xb - (H01 * x + H11 * y + H12 * z),
+            c_h[2] + oa2 * xa + ob2 * xb - (H02 * x + H12 * y + H22 * z),
             A[0] * xa + A[1] * xb - alpha * (oa0 * x + oa1 * y + oa2 * z) - xa * q,
             A[2] * xa + A[3] * xb - alpha * (ob0 * x + ob1 * y + ob2 * z) - xb * q)
 
@@ -176,18 +176,18 @@ def _line(hh0, xa0, xb0, h0, h1, n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_mi
         s = (i + 1.0) / n_sub
         he = _nlerp(h0, h1, s)
         F1 = _field(he, _lerp(n0, n1, s), _lerp(o0, o1, s), s2a, h_min, None)
-        d1, c1a, c1b = _eval(F0, alpha, hh, xa, xb)
-        d2, c2a, c2b = _eval(Fm, alpha, (hh[0] + ht * d1[0], hh[1] + ht * d1[1],
-                                         hh[2] + ht * d1[2]), xa + ht * c1a, xb + ht * c1b)
-        d3, c3a, c3b = _eval(Fm, alpha, (hh[0] + ht * d2[0], hh[1] + ht * d2[1],
-                                         hh[2] + ht * d2[2]), xa + ht * c2a, xb + ht * c2b)
-        d4, c4a, c4b = _eval(F1, alpha, (hh[0] + tau * d3[0], hh[1] + tau * d3[1],
-                                         hh[2] + tau * d3[2]), xa + tau * c3a, xb + tau * c3b)
-        nh = (hh[0] + t6 * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0]),
-              hh[1] + t6 * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1]),
-              hh[2] + t6 * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2]))
-        na = xa + t6 * (c1a + 2.0 * c2a + 2.0 * c3a + c4a)
-        nb = xb + t6 * (c1b + 2.0 * c2b + 2.0 * c3b + c4b)
+        x, y, z = hh
+        k1x, k1y, k1z, k1a, k1b = _eval(F0, alpha, x, y, z, xa, xb)
+        k2x, k2y, k2z, k2a, k2b = _eval(Fm, alpha, x + ht * k1x, y + ht * k1y, z + ht * k1z,
+                                        xa + ht * k1a, xb + ht * k1b)
+        k3x, k3y, k3z, k3a, k3b = _eval(Fm, alpha, x + ht * k2x, y + ht * k2y, z + ht * k2z,
+                                        xa + ht * k2a, xb + ht * k2b)
+        k4x, k4y, k4z, k4a, k4b = _eval(F1, alpha, x + tau * k3x, y + tau * k3y,
+                                        z + tau * k3z, xa + tau * k3a, xb + tau * k3b)
+        nh = (x + t6 * (k1x + 2.0 * (k2x + k3x) + k4x), y + t6 * (k1y + 2.0 * (k2y + k3y) + k4y),
+              z + t6 * (k1z + 2.0 * (k2z + k3z) + k4z))
+        na = xa + t6 * (k1a + 2.0 * (k2a + k3a) + k4a)
+        nb = xb + t6 * (k1b + 2.0 * (k2b + k3b) + k4b)
         # h_hat tracks a unit vector: far from it, the step has blown up
         e0, e1, e2 = nh[0] - he[0], nh[1] - he[1], nh[2] - he[2]
         ok = isfinite(na) and isfinite(nb) and e0 * e0 + e1 * e1 + e2 * e2 < 1.0
@@ -204,54 +204,78 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
                     hysteresis, h_min, chi_min, chi_max, memo):
     """LineObserver.update for a few lines on Python floats; see :mod:`observer`.
 
-    h_hat, chi_ab, h0, h1: per-line lists; ks: eliminated indices; tw0, tw1: (nu, omega) at
-    the interval's ends, one pair for all lines or (``per_line``) lists of them. ``memo``:
-    the fields at the ends of the previous interval, keyed by everything they depend on
-    (k, h, nu, omega, alpha, h_min), so that consecutive intervals build the shared one once
-    (a hit gives the same floats as building it). Returns the new (h_hat, chi_ab, ks,
-    failed) lists and the new memo; ValueError if every line failed.
+    h_hat, chi_ab, h0, h1: per-line lists; ks: eliminated indices (a list, updated in
+    place on a switch); tw0, tw1: (nu, omega) at the interval's ends, one pair for all lines
+    or (``per_line``) lists of them. ``memo``: per line, the field at the end of the
+    previous interval with everything it depends on (k, h, nu, omega, alpha, h_min), so that
+    consecutive intervals build the shared one once; a hit is exact (same inputs, same
+    floats). Returns the new (h_hat, chi_ab, ks, failed) lists and the new memo;
+    ValueError if every line failed.
     """
     n = len(ks)
-    h1 = [b if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] >= 0 else (-b[0], -b[1], -b[2])
-          for a, b in zip(h0, h1)]
     if per_line:
         nu = max(abs(v) for t in (tw0, tw1) for r in t[0] for v in r)
         om = max(abs(v) for t in (tw0, tw1) for r in t[1] for v in r)
     else:
         nu = max(map(abs, tw0[0] + tw1[0]))
         om = max(map(abs, tw0[1] + tw1[1]))
-    chi = max([chi_norm(h, k, c[0], c[1]) for h, k, c in zip(h1, ks, chi_ab)])
+        tw = (tuple(tw0[0]), tuple(tw0[1]), tuple(tw1[0]), tuple(tw1[1]))
+        tw_perm = {2: tw}            # the shared twist in the frame of each k
+    # h1 with the sign of h0 (h and -h are the same plane); the largest |chi| for the rule
+    hs, chi = [], 0.0
+    for a, b, k, (xa, xb) in zip(h0, h1, ks, chi_ab):
+        if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] < 0:
+            b = (-b[0], -b[1], -b[2])
+        hs.append((tuple(a), tuple(b)))
+        c = chi_norm(b, k, xa, xb)
+        if c > chi:
+            chi = c
     n_sub = n_substeps(dt, max_substep, alpha, nu, om, chi)
-    out_h, out_c, failed = [], [], []
-    new_memo = {}
+    out_h, out_c, failed, new_memo = [], [], [], []
     for i in range(n):
         k = ks[i]
+        a, b = hs[i]
         if per_line:
-            n0, o0, n1, o1 = tw0[0][i], tw0[1][i], tw1[0][i], tw1[1][i]
+            tk = (tuple(tw0[0][i]), tuple(tw0[1][i]), tuple(tw1[0][i]), tuple(tw1[1][i]))
+            n0, o0, n1, o1 = tk if k == 2 else [_perm(v, k) for v in tk]
         else:
-            (n0, o0), (n1, o1) = tw0, tw1
+            tk = tw
+            p = tw_perm.get(k)
+            if p is None:
+                p = tw_perm[k] = tuple([_perm(v, k) for v in tw])
+            n0, o0, n1, o1 = p
         xa, xb = chi_ab[i]
         if k == 1:                        # kept (x, z) become (z', x') after the rotation
             xa, xb = xb, xa
-        start = memo.get((k, tuple(h0[i]), tuple(n0), tuple(o0), alpha, h_min))
-        hh, xa, xb, f, F = _line(_perm(h_hat[i], k), xa, xb, _perm(h0[i], k),
-                                 _perm(h1[i], k), _perm(n0, k), _perm(o0, k), _perm(n1, k),
-                                 _perm(o1, k), n_sub, dt, alpha, h_min, chi_min, chi_max, start)
-        new_memo[(k, tuple(h1[i]), tuple(n1), tuple(o1), alpha, h_min)] = F
-        out_h.append(_unperm(hh, k))
-        out_c.append((xb, xa) if k == 1 else (xa, xb))
+        key = (k, a, tk[0], tk[1], alpha, h_min)
+        m = memo[i] if i < len(memo) else None
+        start = m[1] if m is not None and m[0] == key else None
+        if k == 2:
+            hh, xa, xb, f, F = _line(tuple(h_hat[i]), xa, xb, a, b, n0, o0, n1, o1, n_sub, dt,
+                                     alpha, h_min, chi_min, chi_max, start)
+        else:
+            hh, xa, xb, f, F = _line(_perm(h_hat[i], k), xa, xb, _perm(a, k), _perm(b, k),
+                                     n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_min,
+                                     chi_max, start)
+            hh = _unperm(hh, k)
+            if k == 1:
+                xa, xb = xb, xa
+        new_memo.append(((k, b, tk[2], tk[3], alpha, h_min), F))
+        out_h.append(hh)
+        out_c.append((xa, xb))
         failed.append(f)
-    if all(failed):
+    if True in failed and all(failed):
         raise ValueError('observer diverged to non-finite values on every line; state '
                          'left unchanged (time step too large for the gains?)')
     # switching with hysteresis (observer._switch): chi is kept, expanded with h1
-    ks = list(ks)
     hyst = 1.0 + hysteresis
-    for i, h in enumerate(h1):
-        a = list(map(abs, h))
-        best = a.index(max(a))
+    for i in range(n):
+        h = hs[i][1]
         k = ks[i]
-        if best != k and a[best] > hyst * a[k]:
+        lim = hyst * abs(h[k])
+        if abs(h[0]) > lim or abs(h[1]) > lim or abs(h[2]) > lim:
+            av = list(map(abs, h))
+            best = av.index(max(av))
             c = [0.0, 0.0, 0.0]
             o = _OTHERS[k]
             c[o[0]], c[o[1]] = out_c[i]
@@ -389,68 +413,87 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     Q00, Q01, Q02, Q10, Q11, Q12, Q20, Q21, Q22 = Q
     S00, S01, S02, S10, S11, S12, S20, S21, S22 = S
     N = len(h)
+    eye = P == _I3 and S == _I3 and not any(Q)          # 6 dof: g = h, q = 0, S^T v = v
     # G = sum_i B_ang^T B_ang, M = sum_i B_ang^T B_lin (module docstring), symmetric G
-    G00 = N * (S00 * S00 + S10 * S10 + S20 * S20)
-    G01 = N * (S00 * S01 + S10 * S11 + S20 * S21)
-    G02 = N * (S00 * S02 + S10 * S12 + S20 * S22)
-    G11 = N * (S01 * S01 + S11 * S11 + S21 * S21)
-    G12 = N * (S01 * S02 + S11 * S12 + S21 * S22)
-    G22 = N * (S02 * S02 + S12 * S12 + S22 * S22)
-    M = [0.0] * 9
+    if eye:
+        G00 = G11 = G22 = float(N)
+        G01 = G02 = G12 = 0.0
+    else:
+        G00 = N * (S00 * S00 + S10 * S10 + S20 * S20)
+        G01 = N * (S00 * S01 + S10 * S11 + S20 * S21)
+        G02 = N * (S00 * S02 + S10 * S12 + S20 * S22)
+        G11 = N * (S01 * S01 + S11 * S11 + S21 * S21)
+        G12 = N * (S01 * S02 + S11 * S12 + S21 * S22)
+        G22 = N * (S02 * S02 + S12 * S12 + S22 * S22)
+    M0 = M1 = M2 = M3 = M4 = M5 = M6 = M7 = M8 = 0.0
     terms = []
     for (hx, hy, hz), (cx, cy, cz) in zip(h, chi):
         x0, x1, x2 = hy * cz - hz * cy, hz * cx - hx * cz, hx * cy - hy * cx     # h x chi
         m0, m1, m2 = hy * x2 - hz * x1, hz * x0 - hx * x2, hx * x1 - hy * x0   # h x (h x chi)
-        n2 = x0 * x0 + x1 * x1 + x2 * x2
-        g = (P00 * hx + P10 * hy + P20 * hz, P01 * hx + P11 * hy + P21 * hz,
-             P02 * hx + P12 * hy + P22 * hz)
-        q = (Q00 * hx + Q10 * hy + Q20 * hz, Q01 * hx + Q11 * hy + Q21 * hz,
-             Q02 * hx + Q12 * hy + Q22 * hz)
-        sh0, sh1, sh2 = (S00 * hx + S10 * hy + S20 * hz, S01 * hx + S11 * hy + S21 * hz,
-                         S02 * hx + S12 * hy + S22 * hz)
-        sm0, sm1, sm2 = (S00 * m0 + S10 * m1 + S20 * m2, S01 * m0 + S11 * m1 + S21 * m2,
-                         S02 * m0 + S12 * m1 + S22 * m2)
-        q0, q1, q2 = q
-        G00 += -sh0 * sh0 + 2.0 * sm0 * q0 + n2 * q0 * q0
-        G01 += -sh0 * sh1 + sm0 * q1 + q0 * sm1 + n2 * q0 * q1
-        G02 += -sh0 * sh2 + sm0 * q2 + q0 * sm2 + n2 * q0 * q2
-        G11 += -sh1 * sh1 + 2.0 * sm1 * q1 + n2 * q1 * q1
-        G12 += -sh1 * sh2 + sm1 * q2 + q1 * sm2 + n2 * q1 * q2
-        G22 += -sh2 * sh2 + 2.0 * sm2 * q2 + n2 * q2 * q2
-        r0, r1, r2 = sm0 + n2 * q0, sm1 + n2 * q1, sm2 + n2 * q2
-        g0, g1, g2 = g
-        M[0] += r0 * g0
-        M[1] += r0 * g1
-        M[2] += r0 * g2
-        M[3] += r1 * g0
-        M[4] += r1 * g1
-        M[5] += r1 * g2
-        M[6] += r2 * g0
-        M[7] += r2 * g1
-        M[8] += r2 * g2
-        terms.append((g, q, x0, x1, x2))
+        if eye:
+            g0, g1, g2 = hx, hy, hz
+            q = _ZERO3
+            G00 -= hx * hx
+            G01 -= hx * hy
+            G02 -= hx * hz
+            G11 -= hy * hy
+            G12 -= hy * hz
+            G22 -= hz * hz
+            r0, r1, r2 = m0, m1, m2
+        else:
+            n2 = x0 * x0 + x1 * x1 + x2 * x2
+            g0, g1, g2 = (P00 * hx + P10 * hy + P20 * hz, P01 * hx + P11 * hy + P21 * hz,
+                          P02 * hx + P12 * hy + P22 * hz)
+            q = (Q00 * hx + Q10 * hy + Q20 * hz, Q01 * hx + Q11 * hy + Q21 * hz,
+                 Q02 * hx + Q12 * hy + Q22 * hz)
+            sh0, sh1, sh2 = (S00 * hx + S10 * hy + S20 * hz, S01 * hx + S11 * hy + S21 * hz,
+                             S02 * hx + S12 * hy + S22 * hz)
+            sm0, sm1, sm2 = (S00 * m0 + S10 * m1 + S20 * m2, S01 * m0 + S11 * m1 + S21 * m2,
+                             S02 * m0 + S12 * m1 + S22 * m2)
+            q0, q1, q2 = q
+            G00 += -sh0 * sh0 + 2.0 * sm0 * q0 + n2 * q0 * q0
+            G01 += -sh0 * sh1 + sm0 * q1 + q0 * sm1 + n2 * q0 * q1
+            G02 += -sh0 * sh2 + sm0 * q2 + q0 * sm2 + n2 * q0 * q2
+            G11 += -sh1 * sh1 + 2.0 * sm1 * q1 + n2 * q1 * q1
+            G12 += -sh1 * sh2 + sm1 * q2 + q1 * sm2 + n2 * q1 * q2
+            G22 += -sh2 * sh2 + 2.0 * sm2 * q2 + n2 * q2 * q2
+            r0, r1, r2 = sm0 + n2 * q0, sm1 + n2 * q1, sm2 + n2 * q2
+        M0 += r0 * g0
+        M1 += r0 * g1
+        M2 += r0 * g2
+        M3 += r1 * g0
+        M4 += r1 * g1
+        M5 += r1 * g2
+        M6 += r2 * g0
+        M7 += r2 * g1
+        M8 += r2 * g2
+        terms.append(((g0, g1, g2), q, x0, x1, x2))
     # least-squares hold of the normals: u_ang = C u_lin, C = -G^+ M
-    if N == 1 and S == _I3 and not any(Q):
-        # one line in 6 dof: G = I - h h^T is a projector, its own pseudo-inverse
-        a00, a01, a02, a11, a12, a22 = G00, G01, G02, G11, G12, G22
+    if N == 1 and eye:
+        # one line in 6 dof: G = I - h h^T is its own pseudo-inverse and M = m h^T with
+        # m = h x (h x chi) orthogonal to h, so C = -G^+ M = -M (omega = (nu^T h) chi_perp)
+        C = (-M0, -M1, -M2, -M3, -M4, -M5, -M6, -M7, -M8)
     else:
         a00, a01, a02, a11, a12, a22 = pinv_sym3(G00, G01, G02, G11, G12, G22, rcond, atol)
-    C = (-(a00 * M[0] + a01 * M[3] + a02 * M[6]), -(a00 * M[1] + a01 * M[4] + a02 * M[7]),
-         -(a00 * M[2] + a01 * M[5] + a02 * M[8]),
-         -(a01 * M[0] + a11 * M[3] + a12 * M[6]), -(a01 * M[1] + a11 * M[4] + a12 * M[7]),
-         -(a01 * M[2] + a11 * M[5] + a12 * M[8]),
-         -(a02 * M[0] + a12 * M[3] + a22 * M[6]), -(a02 * M[1] + a12 * M[4] + a22 * M[7]),
-         -(a02 * M[2] + a12 * M[5] + a22 * M[8]))
+        C = (-(a00 * M0 + a01 * M3 + a02 * M6), -(a00 * M1 + a01 * M4 + a02 * M7),
+             -(a00 * M2 + a01 * M5 + a02 * M8),
+             -(a01 * M0 + a11 * M3 + a12 * M6), -(a01 * M1 + a11 * M4 + a12 * M7),
+             -(a01 * M2 + a11 * M5 + a12 * M8),
+             -(a02 * M0 + a12 * M3 + a22 * M6), -(a02 * M1 + a12 * M4 + a22 * M7),
+             -(a02 * M2 + a12 * M5 + a22 * M8))
     u0, u1, u2 = u
     w0 = C[0] * u0 + C[1] * u1 + C[2] * u2
     w1 = C[3] * u0 + C[4] * u1 + C[5] * u2
     w2 = C[6] * u0 + C[7] * u1 + C[8] * u2
-    nu0 = P00 * u0 + P01 * u1 + P02 * u2 + Q00 * w0 + Q01 * w1 + Q02 * w2
-    nu1 = P10 * u0 + P11 * u1 + P12 * u2 + Q10 * w0 + Q11 * w1 + Q12 * w2
-    nu2 = P20 * u0 + P21 * u1 + P22 * u2 + Q20 * w0 + Q21 * w1 + Q22 * w2
-    om0 = S00 * w0 + S01 * w1 + S02 * w2
-    om1 = S10 * w0 + S11 * w1 + S12 * w2
-    om2 = S20 * w0 + S21 * w1 + S22 * w2
+    if eye:
+        nu0, nu1, nu2, om0, om1, om2 = u0, u1, u2, w0, w1, w2
+    else:
+        nu0 = P00 * u0 + P01 * u1 + P02 * u2 + Q00 * w0 + Q01 * w1 + Q02 * w2
+        nu1 = P10 * u0 + P11 * u1 + P12 * u2 + Q10 * w0 + Q11 * w1 + Q12 * w2
+        nu2 = P20 * u0 + P21 * u1 + P22 * u2 + Q20 * w0 + Q21 * w1 + Q22 * w2
+        om0 = S00 * w0 + S01 * w1 + S02 * w2
+        om1 = S10 * w0 + S11 * w1 + S12 * w2
+        om2 = S20 * w0 + S21 * w1 + S22 * w2
     # mean eigenvalues, mean Jacobian w.r.t. u_lin (J_nu A, h^T A = g + C^T q), drift
     s1 = s2 = dr0 = dr1 = 0.0
     J00 = J01 = J02 = J10 = J11 = J12 = 0.0
@@ -462,11 +505,14 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
         pp = p * p
         s1 += pp
         s2 += pp * ihk2
-        q0, q1, q2 = q
         tp = 2.0 * p
-        t0 = tp * (g[0] + C[0] * q0 + C[3] * q1 + C[6] * q2)
-        t1 = tp * (g[1] + C[1] * q0 + C[4] * q1 + C[7] * q2)
-        t2 = tp * (g[2] + C[2] * q0 + C[5] * q1 + C[8] * q2)
+        if eye:
+            t0, t1, t2 = tp * hx, tp * hy, tp * hz
+        else:
+            q0, q1, q2 = q
+            t0 = tp * (g[0] + C[0] * q0 + C[3] * q1 + C[6] * q2)
+            t1 = tp * (g[1] + C[1] * q0 + C[4] * q1 + C[7] * q2)
+            t2 = tp * (g[2] + C[2] * q0 + C[5] * q1 + C[8] * q2)
         J00 += t0
         J01 += t1
         J02 += t2
@@ -511,12 +557,15 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
             (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot)
 
 
-def chi_line(h, k, xa, xb):
-    """Full chi of one line (eq. chiz) from its kept coordinates, with h normalised."""
-    n = math.sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2])
-    hn = (h[0] / n, h[1] / n, h[2] / n)
-    a, b = _OTHERS[k]
-    c = [0.0, 0.0, 0.0]
-    c[a], c[b] = xa, xb
-    c[k] = -(hn[a] * xa + hn[b] * xb) / hn[k]
-    return c, hn
+def chi_lines(h_hat, ks, chi_ab):
+    """Full chi per line (eq. chiz) from the kept coordinates, expanded with h_hat / |h_hat|."""
+    out = []
+    for (x, y, z), k, (xa, xb) in zip(h_hat, ks, chi_ab):
+        # chi_k = -(h_a chi_a + h_b chi_b) / h_k is scale-free in h: no normalising needed
+        if k == 2:
+            out.append((xa, xb, -(x * xa + y * xb) / z))
+        elif k == 1:
+            out.append((xa, -(x * xa + z * xb) / y, xb))
+        else:
+            out.append((-(y * xa + z * xb) / x, xa, xb))
+    return out

@@ -50,6 +50,16 @@ def gain_matrix(Om, alpha, h_min=H_MIN):
     return (np.swapaxes(Vt, -1, -2) * c[..., None, :]) @ Vt
 
 
+def _floats(x):
+    """``x`` as nested lists of Python floats (ValueError/TypeError if not numeric)."""
+    if type(x) is np.ndarray and x.dtype is _F64:
+        return x.tolist()
+    return np.asarray(x, float).tolist()
+
+
+_F64 = np.dtype(float)
+
+
 def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
     """Inputs of :meth:`LineObserver.update` as Python floats, or None if not all valid.
 
@@ -57,31 +67,30 @@ def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
     unexpected returns None so that the numpy path raises its error.
     """
     try:
-        h0, h1 = np.asarray(h0, float), np.asarray(h1, float)
-        if h0.shape != (n, 3) or h1.shape != (n, 3) or not (math.isfinite(dt) and dt > 0):
+        if not (dt > 0 and math.isfinite(dt)):
             return None
-        tws, flags = [], set()
-        for nu, om in (twist0, twist1):
-            nu, om = np.asarray(nu, float), np.asarray(om, float)
-            if nu.shape != om.shape or nu.shape != (3,) and nu.shape != (n, 3):
-                return None
-            per_line = nu.ndim == 2
-            flags.add(per_line)
-            nu, om = nu.tolist(), om.tolist()
-            flat = [v for r in nu + om for v in r] if per_line else nu + om
-            # the sum of magnitudes is finite iff every entry is (barring overflow -> numpy)
-            if not math.isfinite(sum(map(abs, flat))):
-                return None
-            tws.append((nu, om))
-        h0, h1 = h0.tolist(), h1.tolist()
-    except (TypeError, ValueError):
-        return None
-    for x, y, z in h0 + h1:
-        if not abs(x * x + y * y + z * z - 1.0) <= 1e-6:
+        h0, h1 = _floats(h0), _floats(h1)
+        if len(h0) != n or len(h1) != n:
             return None
-    if len(flags) > 1:            # one twist per line at one end only: numpy broadcasts
+        for x, y, z in h0 + h1:        # also refuses anything but n 3-vectors
+            if not abs(x * x + y * y + z * z - 1.0) <= 1e-6:
+                return None
+        (nu0, om0), (nu1, om1) = twist0, twist1
+        nu0, om0, nu1, om1 = _floats(nu0), _floats(om0), _floats(nu1), _floats(om1)
+        flat = nu0 + om0 + nu1 + om1
+        per_line = flat[0].__class__ is list
+        if per_line:
+            if not len(nu0) == len(om0) == len(nu1) == len(om1) == n:
+                return None
+            flat = [v for x, y, z in flat for v in (x, y, z)]
+        elif not len(nu0) == len(om0) == len(nu1) == len(om1) == 3:
+            return None
+        # the sum of magnitudes is finite iff every entry is (barring overflow -> numpy)
+        if not math.isfinite(sum(map(abs, flat))):
+            return None
+    except (TypeError, ValueError, AttributeError):
         return None
-    return h0, h1, tws[0], tws[1], float(dt), per_line
+    return h0, h1, (nu0, om0), (nu1, om1), float(dt), per_line
 
 
 def _nlerp(a, b, s):
@@ -101,7 +110,7 @@ class LineObserver:
         self.chi_max = float(chi_max)
         #: use the scalar kernels for small banks (False: always numpy, for reference)
         self.use_kernels = True
-        self._memo = {}           # the kernels' fields at the end of the last interval
+        self._memo = []           # the kernels' fields at the end of the last interval
         self.h_hat = np.zeros((0, 3))
         self.chi_ab = np.zeros((0, 2))
         self.k = np.zeros(0, dtype=np.intp)
@@ -193,7 +202,7 @@ class LineObserver:
         Python floats; anything they do not accept, bad input included, takes this numpy
         path, which also raises the errors.
         """
-        if self.use_kernels and 0 < self.n_lines <= kernels.MAX_LINES:
+        if self.use_kernels and 0 < len(self.k) <= kernels.MAX_LINES:
             args = _scalar_inputs(h0, h1, twist0, twist1, dt, self.n_lines)
             if args is not None:
                 return self._update_scalar(*args)
@@ -248,13 +257,15 @@ class LineObserver:
 
     def _update_scalar(self, h0, h1, tw0, tw1, dt, per_line):
         """The body of :meth:`update` through :func:`kernels.observer_update`."""
+        k0 = self.k.tolist()
         h_hat, chi_ab, k, failed, self._memo = kernels.observer_update(
-            self.h_hat.tolist(), self.chi_ab.tolist(), self.k.tolist(), h0, h1, tw0, tw1, dt,
+            self.h_hat.tolist(), self.chi_ab.tolist(), list(k0), h0, h1, tw0, tw1, dt,
             per_line, self.alpha, self.max_substep, self.hysteresis, self.h_min, CHI_MIN,
             self.chi_max, self._memo)
         self.h_hat = np.array(h_hat)
         self.chi_ab = np.array(chi_ab)
-        self.k = np.array(k, dtype=np.intp)
+        if k != k0:
+            self.k = np.array(k, dtype=np.intp)
         self.failed = np.array(failed)
 
     def _chi_norm(self, chi_ab, h):
@@ -288,9 +299,9 @@ class LineObserver:
 
     def chi(self):
         """Full chi estimate (N, 3), expanded with the normalised h_hat."""
-        if self.use_kernels and 0 < self.n_lines <= kernels.MAX_LINES:
-            return np.array([kernels.chi_line(h, k, *c)[0] for h, k, c in
-                             zip(self.h_hat.tolist(), self.k.tolist(), self.chi_ab.tolist())])
+        if self.use_kernels and 0 < len(self.k) <= kernels.MAX_LINES:
+            return np.array(kernels.chi_lines(self.h_hat.tolist(), self.k.tolist(),
+                                              self.chi_ab.tolist()))
         h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
         return dyn.expand_chi(self.chi_ab, h, self.k)
 

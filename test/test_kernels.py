@@ -109,7 +109,7 @@ def test_observer_kernel_memo_is_exact():
     b.use_kernels = True
     a.update(h0, h1, tw, tw, 0.01)
     b.update(h0, h1, tw, tw, 0.01)
-    b._memo = {}                                    # b rebuilds every field
+    b._memo = []                                    # b rebuilds every field
     a.update(h1, h2, tw, tw, 0.01)
     b.update(h1, h2, tw, tw, 0.01)
     np.testing.assert_array_equal(a.h_hat, b.h_hat)
