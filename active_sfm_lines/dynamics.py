@@ -9,8 +9,9 @@ d_dot = -w x d. The paper's (nu, omega) is therefore the negated camera twist:
 
     nu = -v,   omega = -w.
 
-:func:`paper_twist` is the only place where that conversion happens. Every other function of
-this package's core takes the paper's (nu, omega).
+:func:`paper_twist` (and its float twin :func:`paper_twist_floats`, for one twist at a time,
+both applying :data:`PAPER_SIGN`) is the only place where that conversion happens. Every other
+function of this package's core takes the paper's (nu, omega).
 
 With that convention (verified against finite differences of an exact rigid-body simulation in
 ``test/test_dynamics.py``):
@@ -47,6 +48,10 @@ OTHERS = np.array([[1, 2], [0, 2], [0, 1]])
 _EYE32 = np.stack([np.eye(3)[:, o] for o in OTHERS])
 
 
+#: (nu, omega) = PAPER_SIGN * (v, w): the paper's twist is the negated camera twist.
+PAPER_SIGN = -1.0
+
+
 def paper_twist(v_cam, w_cam):
     """Convert the true camera twist (v, w) to the paper's (nu, omega) = (-v, -w).
 
@@ -54,7 +59,12 @@ def paper_twist(v_cam, w_cam):
     expressed in the camera frame (as obtained from odometry, see :mod:`.base`). This is the
     single place where the sign convention of the paper is applied.
     """
-    return -np.asarray(v_cam, float), -np.asarray(w_cam, float)
+    return PAPER_SIGN * np.asarray(v_cam, float), PAPER_SIGN * np.asarray(w_cam, float)
+
+
+def paper_twist_floats(v_cam, w_cam):
+    """:func:`paper_twist` for one twist given as sequences of floats; returns two tuples."""
+    return tuple(PAPER_SIGN * x for x in v_cam), tuple(PAPER_SIGN * x for x in w_cam)
 
 
 def _dot(a, b):

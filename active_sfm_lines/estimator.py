@@ -27,11 +27,14 @@ orthogonal to h nearest to the camera's x axis (y if h is along x); an id unseen
 than ``id_timeout`` (stamp time) is dropped.
 """
 
+import bisect
+import math
+
 import numpy as np
 
 from . import dynamics as dyn
+from . import kernels
 from .base import Extrinsic
-from .control import eigenvalues
 from .geometry import check_finite
 from .observer import LineObserver
 
@@ -51,7 +54,11 @@ MAX_RATE = 100.0
 
 
 class TwistBuffer:
-    """Camera twists in the paper's convention, by stamp, with linear interpolation."""
+    """Camera twists in the paper's convention, by stamp, with linear interpolation.
+
+    Kept as Python lists (one sample per odometry message, bisect to look up): per message,
+    numpy's call overhead would cost more than the arithmetic.
+    """
 
     def __init__(self, extrinsic=None, duration=5.0, smoothing=0.0):
         """Keep ``duration`` s of odometry; ``smoothing``: low-pass time constant (s, 0 = off).
@@ -61,37 +68,63 @@ class TwistBuffer:
         cost of a lag of about ``smoothing`` when the velocity changes.
         """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
+        self._to_camera = self.extrinsic.camera_twist_floats()
         self.duration = float(duration)
         self.smoothing = float(smoothing)
-        self.t = np.zeros(0)
-        self.nu = np.zeros((0, 3))
-        self.om = np.zeros((0, 3))
+        self._t, self._nu, self._om = [], [], []
+
+    @property
+    def t(self):
+        """Stamps of the buffered samples (array)."""
+        return np.array(self._t)
+
+    @property
+    def nu(self):
+        """Buffered nu, paper convention (N, 3)."""
+        return np.array(self._nu).reshape(-1, 3)
+
+    @property
+    def om(self):
+        """Buffered omega, paper convention (N, 3)."""
+        return np.array(self._om).reshape(-1, 3)
 
     def add(self, t, v_base, w_base):
         """Add an odometry twist (base_link) at stamp t; ValueError if not newer or non-finite."""
-        t = float(check_finite('odometry stamp', t))
-        v_base = check_finite('odometry linear velocity', v_base).reshape(3)
-        w_base = check_finite('odometry angular velocity', w_base).reshape(3)
-        if np.abs(v_base).max() > MAX_SPEED or np.abs(w_base).max() > MAX_RATE:
+        try:
+            t = float(t)
+            v = [float(x) for x in v_base]
+            w = [float(x) for x in w_base]
+            ok = len(v) == len(w) == 3 and math.isfinite(t + sum(map(abs, v + w)))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:           # the numpy checks name the problem
+            t = float(check_finite('odometry stamp', t))
+            v = check_finite('odometry linear velocity', v_base).reshape(3).tolist()
+            w = check_finite('odometry angular velocity', w_base).reshape(3).tolist()
+        if max(map(abs, v)) > MAX_SPEED or max(map(abs, w)) > MAX_RATE:
             raise ValueError(f'implausible odometry twist (|v| > {MAX_SPEED:g} m/s or '
                              f'|w| > {MAX_RATE:g} rad/s)')
-        if len(self.t) and t <= self.t[-1]:
+        ts = self._t
+        if ts and t <= ts[-1]:
             raise ValueError(f'odometry stamp {t:.6f} not after the previous one '
-                             f'{self.t[-1]:.6f} (duplicate or out of order): dropped')
-        nu, om = dyn.paper_twist(*self.extrinsic.camera_twist(v_base, w_base))
-        if self.smoothing > 0 and len(self.t) and t - self.t[-1] < 10 * self.smoothing:
-            a = 1.0 - np.exp(-(t - self.t[-1]) / self.smoothing)
-            nu = self.nu[-1] + a * (nu - self.nu[-1])
-            om = self.om[-1] + a * (om - self.om[-1])
-        keep = self.t >= t - self.duration
-        self.t = np.append(self.t[keep], t)
-        self.nu = np.vstack([self.nu[keep], nu])
-        self.om = np.vstack([self.om[keep], om])
+                             f'{ts[-1]:.6f} (duplicate or out of order): dropped')
+        nu, om = dyn.paper_twist_floats(*self._to_camera(v, w))
+        if self.smoothing > 0 and ts and t - ts[-1] < 10 * self.smoothing:
+            a = 1.0 - math.exp(-(t - ts[-1]) / self.smoothing)
+            p, q = self._nu[-1], self._om[-1]
+            nu = tuple(x + a * (y - x) for x, y in zip(p, nu))
+            om = tuple(x + a * (y - x) for x, y in zip(q, om))
+        i = bisect.bisect_left(ts, t - self.duration)
+        if i:
+            del ts[:i], self._nu[:i], self._om[:i]
+        ts.append(t)
+        self._nu.append(nu)
+        self._om.append(om)
 
     @property
     def last(self):
         """Stamp of the newest sample (None if empty)."""
-        return float(self.t[-1]) if len(self.t) else None
+        return self._t[-1] if self._t else None
 
     def at(self, t, hold=0.0):
         """(nu, omega) at stamp t, linearly interpolated; held up to ``hold`` past the end.
@@ -99,29 +132,38 @@ class TwistBuffer:
         Raises ValueError if t is outside the buffer (before its first sample, or later than
         the newest one by more than ``hold``).
         """
-        if not len(self.t) or t < self.t[0] or t > self.t[-1] + hold:
+        nu, om = self.at_floats(t, hold)
+        return np.array(nu), np.array(om)
+
+    def at_floats(self, t, hold=0.0):
+        """:meth:`at` as two tuples of floats."""
+        ts = self._t
+        if not ts or t < ts[0] or t > ts[-1] + hold:
             raise ValueError(f'no odometry around stamp {t:.6f}')
-        if t >= self.t[-1]:
-            return self.nu[-1].copy(), self.om[-1].copy()
-        i = int(np.searchsorted(self.t, t, side='right'))
+        if t >= ts[-1]:
+            return self._nu[-1], self._om[-1]
+        i = bisect.bisect_right(ts, t)
         if i == 0:
-            return self.nu[0].copy(), self.om[0].copy()
-        t0, t1 = self.t[i - 1], self.t[i]
+            return self._nu[0], self._om[0]
+        t0, t1 = ts[i - 1], ts[i]
         s = (t - t0) / (t1 - t0)
-        return ((1 - s) * self.nu[i - 1] + s * self.nu[i],
-                (1 - s) * self.om[i - 1] + s * self.om[i])
+        r = 1.0 - s
+        a, b, c, d = self._nu[i - 1], self._nu[i], self._om[i - 1], self._om[i]
+        return ((r * a[0] + s * b[0], r * a[1] + s * b[1], r * a[2] + s * b[2]),
+                (r * c[0] + s * d[0], r * c[1] + s * d[1], r * c[2] + s * d[2]))
 
     def max_hole(self, t0, t1):
         """Longest time between consecutive samples that bracket [t0, t1] (inf if uncovered).
 
         The end past the newest sample counts as a hole up to t1 (the held part).
         """
-        i0 = int(np.searchsorted(self.t, t0, side='right')) - 1   # last sample <= t0
+        ts = self._t
+        i0 = bisect.bisect_right(ts, t0) - 1            # last sample <= t0
         if i0 < 0:
-            return np.inf
-        i1 = int(np.searchsorted(self.t, t1, side='left'))        # first sample >= t1
-        seg = self.t[i0:i1 + 1] if i1 < len(self.t) else np.append(self.t[i0:], t1)
-        return float(np.max(np.diff(seg))) if len(seg) > 1 else 0.0
+            return math.inf
+        i1 = bisect.bisect_left(ts, t1)                # first sample >= t1
+        seg = ts[i0:i1 + 1] if i1 < len(ts) else ts[i0:] + [t1]
+        return max([b - a for a, b in zip(seg, seg[1:])], default=0.0)
 
 
 class ConvergenceMonitor:
@@ -140,24 +182,25 @@ class ConvergenceMonitor:
 
     def update(self, t, ids, chi):
         """Feed chi estimates (N, 3) of ``ids`` at stamp t; return the converged mask (N,)."""
-        out = np.zeros(len(ids), bool)
-        seen = set()
-        for j, (i, c) in enumerate(zip(np.asarray(ids).tolist(), np.asarray(chi, float))):
-            seen.add(i)
+        ids = np.asarray(ids).tolist()
+        out = [False] * len(ids)
+        seen = set(ids)
+        for j, (i, c) in enumerate(zip(ids, np.asarray(chi, float).tolist())):
             tr = self.tracks.get(i)
             if tr is None or t <= tr['t']:
-                self.tracks[i] = {'t0': t, 't': t, 'chi': c, 'r': np.inf}
+                self.tracks[i] = {'t0': t, 't': t, 'chi': c, 'r': math.inf}
                 continue
             dt = t - tr['t']
-            r = np.linalg.norm(c - tr['chi']) / max(np.linalg.norm(c), 1e-12) / dt
+            p = tr['chi']
+            r = (math.dist(c, p) / max(math.hypot(*c), 1e-12) / dt)
             a = min(1.0, dt / self.tau)
-            tr['r'] = r if not np.isfinite(tr['r']) else (1 - a) * tr['r'] + a * r
+            tr['r'] = r if not math.isfinite(tr['r']) else (1 - a) * tr['r'] + a * r
             tr['t'], tr['chi'] = t, c
             out[j] = tr['r'] < self.rate and t - tr['t0'] >= self.min_time
         for i in list(self.tracks):      # forget ids unseen for a while
             if i not in seen and t - self.tracks[i]['t'] > self.forget:
                 del self.tracks[i]
-        return out
+        return np.array(out, bool)
 
 
 class Estimator:
@@ -224,7 +267,7 @@ class Estimator:
         """Observer gain for a line that received excitation ``info`` (see set_params)."""
         if not self.alpha_final:
             return self.alpha0
-        return float(self.alpha_final + (self.alpha0 - self.alpha_final) * np.exp(
+        return float(self.alpha_final + (self.alpha0 - self.alpha_final) * math.exp(
             -max(info, 0.0) / self.alpha_info))
 
     def add_odom(self, t, v_base, w_base):
@@ -233,13 +276,14 @@ class Estimator:
 
     def _update_rows(self, rows, h1, t0, t1, alpha):
         """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
-        order = np.argsort(rows)        # the observer works in the bank's row order
-        rows, h1 = rows[order], h1[order]
+        if np.any(rows[1:] < rows[:-1]):    # the observer works in the bank's row order
+            order = np.argsort(rows)
+            rows, h1 = rows[order], h1[order]
         if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
             return False
         try:
-            tw0 = self.twists.at(t0, self.odom_hold)
-            tw1 = self.twists.at(t1, self.odom_hold)
+            tw0 = self.twists.at_floats(t0, self.odom_hold)
+            tw1 = self.twists.at_floats(t1, self.odom_hold)
         except ValueError:
             return False
         h0 = self.h_last[rows]
@@ -252,7 +296,7 @@ class Estimator:
                 s = (tk - t0) / (t1 - t0)
                 hk = (1 - s) * h0 + s * h1
                 hk = hk / np.linalg.norm(hk, axis=-1, keepdims=True)
-                knots.append((tk, hk, self.twists.at(tk)))
+                knots.append((tk, hk, self.twists.at_floats(tk)))
         knots.append((t1, h1, tw1))
         if len(rows) == self.obs.n_lines:
             obs = self.obs
@@ -289,7 +333,7 @@ class Estimator:
         h = check_finite('normals', h).reshape(-1, 3)
         if len(h) != len(ids):
             raise ValueError(f'{len(ids)} ids but {len(h)} normals')
-        if len(np.unique(ids)) != len(ids):
+        if len(set(ids.tolist())) != len(ids):
             raise ValueError('duplicate ids in one normals message')
         nrm = np.linalg.norm(h, axis=-1)
         if np.any(np.abs(nrm - 1) > 1e-3):
@@ -314,7 +358,7 @@ class Estimator:
         # lines whose gains are within a factor gain_bucket of each other share one update,
         # with the largest of their gains (default: all lines of a message together, at the
         # gain of the least excited one -- one observer update per message)
-        gains = np.array([self.gain(i) for i in self.info])
+        gains = np.array([self.gain(i) for i in self.info.tolist()])
         bucket = (np.zeros(len(gains)) if not np.isfinite(self.gain_bucket)
                   else np.floor(np.log(gains) / np.log(self.gain_bucket)))
         for t0, b in {(self.t_last[r], bucket[r]) for r in rows[known].tolist()}:
@@ -341,10 +385,11 @@ class Estimator:
         d, l, h_hat = self.obs.estimate()
         chi = self.obs.chi()
         try:
-            nu, _ = self.twists.at(t, self.odom_hold)
+            nu, _ = self.twists.at_floats(t, self.odom_hold)
         except ValueError:
-            nu = np.zeros(3)
-        sig = eigenvalues(nu[None, :], h_hat[rows], self.obs.k[rows])
+            nu = (0.0, 0.0, 0.0)
+        sig = np.array(kernels.eigenvalues(nu, h_hat[rows].tolist(),
+                                           self.obs.k[rows].tolist())).reshape(-1, 2)
         integrated = known & ~reset
         self.info[rows[integrated]] += sig[integrated, 0] * dt_known[integrated[known]]
         conv = self.monitor.update(t, ids, chi[rows])

@@ -569,3 +569,33 @@ def chi_lines(h_hat, ks, chi_ab):
         else:
             out.append((-(y * xa + z * xb) / x, xa, xb))
     return out
+
+
+def estimate_lines(h_hat, ks, chi_ab):
+    """Binormalized estimate per line: d = chi / |chi|, l = 1 / |chi|, h = h_hat / |h_hat|.
+
+    Lists (d, l, h); ValueError if a |chi| is zero or not finite (as dynamics.line_from_chi).
+    """
+    ds, ls, hs = [], [], []
+    for (x, y, z), c in zip(h_hat, chi_lines(h_hat, ks, chi_ab)):
+        n = math.sqrt(x * x + y * y + z * z)
+        hs.append((x / n, y / n, z / n))
+        m = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+        if not (m >= 1e-12 and math.isfinite(m)):
+            raise ValueError('chi has zero norm (line at infinity) or is not finite')
+        ds.append((c[0] / m, c[1] / m, c[2] / m))
+        ls.append(1.0 / m)
+    return ds, ls, hs
+
+
+def eigenvalues(nu, h, ks):
+    """[sigma_1^2, sigma_2^2] of Omega Omega^T per line, control.eigenvalues on floats.
+
+    nu: one twist for all lines; h, ks: per-line normals and eliminated indices.
+    """
+    out = []
+    for hv, k in zip(h, ks):
+        p = nu[0] * hv[0] + nu[1] * hv[1] + nu[2] * hv[2]
+        p2 = p * p
+        out.append((p2, p2 / (hv[k] * hv[k])))
+    return out

@@ -20,6 +20,7 @@ naming the problem; they never return NaN or Inf.
 """
 
 import math
+import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -292,6 +293,104 @@ def _read_fields(msg, spec):
     return out
 
 
+# Fast paths for the package's own layouts (a few lines per message): plain Python on floats
+# and struct instead of numpy, whose per-call overhead dominates at this size. They accept
+# exactly what the general code accepts and return None for anything else, so that the
+# general code handles it (and raises its errors).
+
+_FAST_MAX = 64
+
+
+def _layout(names, id_type=PointField.UINT32):
+    """((name, offset, datatype, count), ...) of a packed float64 + uint32 id layout."""
+    return (tuple((n, 8 * i, PointField.FLOAT64, 1) for i, n in enumerate(names))
+            + (('id', 8 * len(names), id_type, 1),))
+
+
+_NORMALS_LAYOUT = _layout(_NORMAL_FIELDS)
+_EST_LAYOUT = _layout(_EST_FIELDS)
+_FIELDS_CACHE = {}
+
+
+def _fields(layout):
+    """PointField list of a layout (the descriptors are shared between messages)."""
+    f = _FIELDS_CACHE.get(layout)
+    if f is None:
+        f = _FIELDS_CACHE[layout] = [PointField(name=n, offset=o, datatype=t, count=c)
+                                     for n, o, t, c in layout]
+    return list(f)
+
+
+def _unit_floats(rows, unit_tol):
+    """Rows (lists of 3 floats) normalised, or None if one is non-finite or not unit."""
+    out = []
+    for x, y, z in rows:
+        n = math.sqrt(x * x + y * y + z * z)
+        if not abs(n - 1.0) <= unit_tol:          # NaN and Inf fail this test too
+            return None
+        out.append((x / n, y / n, z / n))
+    return out
+
+
+def _fast_ids(ids, n):
+    """ids as a list of distinct uint32-range ints, or None."""
+    if type(ids) is np.ndarray:
+        if ids.shape != (n,) or ids.dtype.kind not in 'iu':
+            return None
+        ids = ids.tolist()
+    else:
+        ids = list(ids)
+        if len(ids) != n or not all(type(i) is int for i in ids):
+            return None
+    if len(set(ids)) != n or (n and not (min(ids) >= 0 and max(ids) <= 0xFFFFFFFF)):
+        return None
+    return ids
+
+
+def _pack_estimates(header, ids, d, h, l, unit_tol, ortho_tol):  # noqa: E741
+    """:func:`estimates_to_cloud` for well-formed input, or None."""
+    try:
+        d, h, l = (np.asarray(x, float).tolist() for x in (d, h, l))
+        n = len(l)
+        if not (isinstance(header, Header) and n <= _FAST_MAX and len(d) == len(h) == n):
+            return None
+        ids = _fast_ids(ids, n)
+        d, h = _unit_floats(d, unit_tol), _unit_floats(h, unit_tol)
+    except (TypeError, ValueError):
+        return None
+    if ids is None or d is None or h is None:
+        return None
+    flat = []
+    for a, b, li, i in zip(d, h, l, ids):
+        if not (li > 0.0 and math.isfinite(li)
+                and abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) <= ortho_tol):
+            return None
+        flat += (*a, *b, li, i)
+    return PointCloud2(header=header, height=1, width=n, fields=_fields(_EST_LAYOUT),
+                       is_bigendian=False, point_step=60, row_step=60 * n,
+                       data=struct.pack('<' + 'dddddddI' * n, *flat), is_dense=True)
+
+
+def _parse_normals(msg, unit_tol):
+    """:func:`cloud_to_normals` for the package's own layout, or None."""
+    if not isinstance(msg, PointCloud2) or msg.height != 1 or msg.is_bigendian:
+        return None
+    n = msg.width
+    if (n > _FAST_MAX or msg.point_step != 28 or msg.row_step != 28 * n
+            or tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
+            != _NORMALS_LAYOUT):
+        return None
+    data = memoryview(msg.data).cast('B')
+    if len(data) != 28 * n:
+        return None
+    rows = list(struct.iter_unpack('<dddI', data))
+    ids = [r[3] for r in rows]
+    h = _unit_floats([r[:3] for r in rows], unit_tol)
+    if h is None or len(set(ids)) != n:
+        return None
+    return np.array(ids, np.uint32), np.array(h, float).reshape(n, 3)
+
+
 def normals_to_cloud(header, ids, h, unit_tol=UNIT_TOL):
     """Pack line normals into a ``lines/normals`` PointCloud2.
 
@@ -332,6 +431,9 @@ def cloud_to_normals(msg, unit_tol=UNIT_TOL):
         ``unit_tol``, or ids are duplicated.
     """
     unit_tol = _check_tol(unit_tol, 'unit_tol')
+    fast = _parse_normals(msg, unit_tol)
+    if fast is not None:
+        return fast
     spec = {c: _FLOAT_TYPES for c in _NORMAL_FIELDS}
     spec['id'] = _ID_TYPES
     cols = _read_fields(msg, spec)
@@ -361,6 +463,11 @@ def estimates_to_cloud(header, ids, d, h, l, unit_tol=UNIT_TOL,  # noqa: E741
     :raises ValueError: on bad shapes, non-finite values, non-unit/zero vectors,
         non-orthogonal d and h, non-positive depth, or duplicate/out-of-range ids.
     """
+    unit_tol = _check_tol(unit_tol, 'unit_tol')
+    ortho_tol = _check_tol(ortho_tol, 'ortho_tol')
+    fast = _pack_estimates(header, ids, d, h, l, unit_tol, ortho_tol)
+    if fast is not None:
+        return fast
     ids, d, h, depth = _validate_estimates(ids, d, h, l, unit_tol, ortho_tol)
     cols = [(c, d[:, k]) for k, c in enumerate(_EST_FIELDS[0:3])]
     cols += [(c, h[:, k]) for k, c in enumerate(_EST_FIELDS[3:6])]
@@ -408,8 +515,11 @@ def odom_twist(msg):
     """
     if not isinstance(msg, Odometry):
         raise ValueError(f'expected a nav_msgs/Odometry, got {type(msg).__name__}')
-    v = _xyz(msg.twist.twist.linear)
-    w = _xyz(msg.twist.twist.angular)
+    a, b = msg.twist.twist.linear, msg.twist.twist.angular
+    v, w = (a.x, a.y, a.z), (b.x, b.y, b.z)
+    if math.isfinite(sum(map(abs, v + w))):
+        return np.array(v), np.array(w)
+    v, w = np.array(v), np.array(w)
     _check_finite(v, 'odometry twist linear')
     _check_finite(w, 'odometry twist angular')
     return v, w

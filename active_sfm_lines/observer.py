@@ -307,6 +307,12 @@ class LineObserver:
 
     def estimate(self):
         """Return the binormalized estimate per line: d = chi / |chi|, l = 1 / |chi|, h."""
+        if self.use_kernels and 0 < len(self.k) <= kernels.MAX_LINES:
+            d, l, h = kernels.estimate_lines(self.h_hat.tolist(), self.k.tolist(),
+                                             self.chi_ab.tolist())
+            l = np.array(l)
+            return (np.array(d), np.minimum(np.maximum(l, 1.0 / self.chi_max), 1.0 / CHI_MIN),
+                    np.array(h))
         h = self.h_hat / np.linalg.norm(self.h_hat, axis=-1, keepdims=True)
         d, l = dyn.line_from_chi(dyn.expand_chi(self.chi_ab, h, self.k))
         # the clamp acts with the measured h; expanded with h_hat the depth may differ slightly

@@ -64,6 +64,9 @@ def test_sign_convention_is_needed():
     fd = _fd(lambda e: _camera_lines(e, d_w, n_w, v, w, R0, t0)[2])
     assert _rel(fd, dyn.h_dot(*dyn.paper_twist(v, w), d, l, h)) < 1e-6
     assert _rel(fd, dyn.h_dot(v, w, d, l, h)) > 0.1
+    # the float twin used per odometry message applies the same conversion
+    nu, om = dyn.paper_twist_floats(v.tolist(), w.tolist())
+    assert _rel(fd, dyn.h_dot(np.array(nu), np.array(om), d, l, h)) < 1e-6
 
 
 @pytest.mark.parametrize('k', [0, 1, 2])

@@ -204,3 +204,21 @@ def test_pinv_sym3_matches_numpy_including_rank_deficient():
         P[np.triu_indices(3)] = out
         P = P + np.triu(P, 1).T
         np.testing.assert_allclose(P, pinv(G), rtol=0, atol=1e-9)
+
+
+def test_scalar_eigenvalues_estimate_and_chi_match_numpy():
+    rng = np.random.default_rng(9)
+    h = _unit(rng, 5)
+    chi = np.cross(h, rng.normal(size=(5, 3)))
+    nu = rng.normal(size=3)
+    k = np.argmax(np.abs(h), -1)
+    from active_sfm_lines.control import eigenvalues
+    np.testing.assert_allclose(kernels.eigenvalues(nu.tolist(), h.tolist(), k.tolist()),
+                               eigenvalues(nu[None, :], h, k), rtol=1e-12)
+    a, b = _pair()
+    for obs in (a, b):
+        obs.reset(h, chi)
+        obs.h_hat = obs.h_hat * 1.01             # estimates drift off the unit sphere
+    for x, y in zip(a.estimate(), b.estimate()):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(a.chi(), b.chi(), rtol=1e-12, atol=1e-14)
