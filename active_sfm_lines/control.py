@@ -52,14 +52,6 @@ from .base import Extrinsic
 from .geometry import check_finite, check_unit, skew
 
 VARIANTS = ('bounded', 'paper')
-_F64 = np.dtype(float)
-
-
-def _floats(x):
-    """``x`` as nested lists of Python floats (ValueError/TypeError if not numeric)."""
-    if type(x) is np.ndarray and x.dtype is _F64:
-        return x.tolist()
-    return np.asarray(x, float).tolist()
 
 
 def pinv(A, rcond=1e-6, atol=1e-12):
@@ -270,7 +262,7 @@ class ActiveLaw:
     def _command_scalar(self, h, chi_hat, k):
         """:meth:`command` through the scalar kernel, or None if the input is not for it."""
         try:
-            hl, cl = _floats(h), _floats(chi_hat)
+            hl, cl = kernels.floats(h), kernels.floats(chi_hat)
         except (TypeError, ValueError):
             return None
         n = len(hl)

@@ -23,6 +23,18 @@ Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
 
 import math
 
+import numpy as np
+
+_F64 = np.dtype(float)
+
+
+def floats(x):
+    """Return ``x`` as (nested) lists of Python floats; ValueError/TypeError if not numeric."""
+    if type(x) is np.ndarray and x.dtype is _F64:
+        return x.tolist()
+    return np.asarray(x, float).tolist()
+
+
 #: Longest batch handled by the scalar kernels; larger banks use numpy.
 MAX_LINES = 16
 
@@ -36,7 +48,7 @@ MAX_SUBSTEPS = 10000
 
 
 def n_substeps(dt, max_substep, alpha, nu, om, chi):
-    """Number of RK4 sub-steps for an interval dt (both observer paths use this rule).
+    """Return the number of RK4 sub-steps for an interval dt (the rule of both paths).
 
     nu, om: largest |component| of the twists, chi: largest |chi| over the lines. The error
     dynamics scale with 2 sqrt(alpha) sigma_2 <= 2 sqrt(3 alpha) |nu| (h_k^2 >= 1/3), the
@@ -343,7 +355,7 @@ def _inv3(m00, m01, m02, m11, m12, m22):
 
 
 def _eigvec(m00, m01, m02, m11, m12, m22, lam):
-    """Unit eigenvector of a symmetric 3x3 matrix for a simple eigenvalue lam."""
+    """Return the unit eigenvector of a symmetric 3x3 matrix for a simple eigenvalue lam."""
     a0, a1, a2 = m00 - lam, m11 - lam, m22 - lam
     best, bn = (1.0, 0.0, 0.0), 0.0
     for c in ((m01 * m12 - m02 * a1, m02 * m01 - a0 * m12, a0 * a1 - m01 * m01),

@@ -313,7 +313,7 @@ _FIELDS_CACHE = {}
 
 
 def _fields(layout):
-    """PointField list of a layout (the descriptors are shared between messages)."""
+    """Return the PointField list of a layout (descriptors shared between messages)."""
     f = _FIELDS_CACHE.get(layout)
     if f is None:
         f = _FIELDS_CACHE[layout] = [PointField(name=n, offset=o, datatype=t, count=c)
@@ -333,7 +333,7 @@ def _unit_floats(rows, unit_tol):
 
 
 def _fast_ids(ids, n):
-    """ids as a list of distinct uint32-range ints, or None."""
+    """Return ids as a list of distinct uint32-range ints, or None."""
     if type(ids) is np.ndarray:
         if ids.shape != (n,) or ids.dtype.kind not in 'iu':
             return None

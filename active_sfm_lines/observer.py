@@ -50,18 +50,8 @@ def gain_matrix(Om, alpha, h_min=H_MIN):
     return (np.swapaxes(Vt, -1, -2) * c[..., None, :]) @ Vt
 
 
-def _floats(x):
-    """``x`` as nested lists of Python floats (ValueError/TypeError if not numeric)."""
-    if type(x) is np.ndarray and x.dtype is _F64:
-        return x.tolist()
-    return np.asarray(x, float).tolist()
-
-
-_F64 = np.dtype(float)
-
-
 def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
-    """Inputs of :meth:`LineObserver.update` as Python floats, or None if not all valid.
+    """Return the inputs of :meth:`LineObserver.update` as floats, or None if not valid.
 
     Checks what update checks (unit normals, finite twists and dt > 0, sizes); anything
     unexpected returns None so that the numpy path raises its error.
@@ -69,14 +59,14 @@ def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
     try:
         if not (dt > 0 and math.isfinite(dt)):
             return None
-        h0, h1 = _floats(h0), _floats(h1)
+        h0, h1 = kernels.floats(h0), kernels.floats(h1)
         if len(h0) != n or len(h1) != n:
             return None
         for x, y, z in h0 + h1:        # also refuses anything but n 3-vectors
             if not abs(x * x + y * y + z * z - 1.0) <= 1e-6:
                 return None
         (nu0, om0), (nu1, om1) = twist0, twist1
-        nu0, om0, nu1, om1 = _floats(nu0), _floats(om0), _floats(nu1), _floats(om1)
+        nu0, om0, nu1, om1 = (kernels.floats(x) for x in (nu0, om0, nu1, om1))
         flat = nu0 + om0 + nu1 + om1
         per_line = flat[0].__class__ is list
         if per_line:
@@ -256,7 +246,7 @@ class LineObserver:
         self._switch(h1)
 
     def _update_scalar(self, h0, h1, tw0, tw1, dt, per_line):
-        """The body of :meth:`update` through :func:`kernels.observer_update`."""
+        """Run the body of :meth:`update` through :func:`kernels.observer_update`."""
         k0 = self.k.tolist()
         h_hat, chi_ab, k, failed, self._memo = kernels.observer_update(
             self.h_hat.tolist(), self.chi_ab.tolist(), list(k0), h0, h1, tw0, tw1, dt,
