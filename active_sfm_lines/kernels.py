@@ -65,6 +65,30 @@ def n_substeps(dt, max_substep, alpha, nu, om, chi):
     return max(1, math.ceil(n))
 
 
+def _gain(h, p, s2a, h_min):
+    """H of Sec. II-B in closed form (module docstring), k = z, p = nu^T h, s2a = 2 sqrt(alpha)."""
+    hx, hy, hz = h
+    ap = abs(p)
+    c_small = max(s2a * ap, h_min)
+    c_big = max(s2a * ap / abs(hz), h_min)
+    # w = h x e_z = (h_y, -h_x, 0), |w|^2 = h_x^2 + h_y^2
+    g2 = hx * hx + hy * hy
+    dc = (c_big - c_small) / g2 if g2 > 1e-300 else 0.0
+    r = 1.0 - c_small
+    return (c_small + r * hx * hx + dc * hy * hy, (r - dc) * hx * hy, r * hx * hz,
+            c_small + r * hy * hy + dc * hx * hx, r * hy * hz, c_small + r * hz * hz)
+
+
+def _c_h(H, h, om):
+    """c_h = H h - h x omega (f_m + H h of eq. obs_z)."""
+    H00, H01, H02, H11, H12, H22 = H
+    hx, hy, hz = h
+    wx, wy, wz = om
+    return (H00 * hx + H01 * hy + H02 * hz - (hy * wz - hz * wy),
+            H01 * hx + H11 * hy + H12 * hz - (hz * wx - hx * wz),
+            H02 * hx + H12 * hy + H22 * hz - (hx * wy - hy * wx))
+
+
 def _field(h, nu, om, s2a, h_min, H):
     """Observer vector field of one line for fixed inputs (h, nu, omega), eq. (obs_z).
 
@@ -82,23 +106,18 @@ def _field(h, nu, om, s2a, h_min, H):
     wx, wy, wz = om
     p = nx * hx + ny * hy + nz * hz
     if H is None:
-        ap = abs(p)
-        c_small = max(s2a * ap, h_min)
-        c_big = max(s2a * ap / abs(hz), h_min)
-        # w = h x e_z = (h_y, -h_x, 0), |w|^2 = h_x^2 + h_y^2
-        g2 = hx * hx + hy * hy
-        dc = (c_big - c_small) / g2 if g2 > 1e-300 else 0.0
-        r = 1.0 - c_small
-        H = (c_small + r * hx * hx + dc * hy * hy, (r - dc) * hx * hy, r * hx * hz,
-             c_small + r * hy * hy + dc * hx * hx, r * hy * hz, c_small + r * hz * hz)
-    H00, H01, H02, H11, H12, H22 = H
-    # A = rows x, y of [omega]x E; b = -([h]x E)^T nu; c_h = H h - h x omega
+        H = _gain(h, p, s2a, h_min)
+    # A = rows x, y of [omega]x E; b = -([h]x E)^T nu
     return ((p * pa0, p * pa1, p * pa2, p * pb0, p * pb1, p * pb2), H,
             (wy * ra, wy * rb - wz, wz - wx * ra, -wx * rb),
             (-(pa0 * nx + pa1 * ny + pa2 * nz), -(pb0 * nx + pb1 * ny + pb2 * nz)),
-            (H00 * hx + H01 * hy + H02 * hz - (hy * wz - hz * wy),
-             H01 * hx + H11 * hy + H12 * hz - (hz * wx - hx * wz),
-             H02 * hx + H12 * hy + H22 * hz - (hx * wy - hy * wx)))
+            _c_h(H, h, om))
+
+
+def _regain(F, h, nu, om, s2a, h_min):
+    """F for other gains: only H and c_h depend on alpha and h_min."""
+    H = _gain(h, nu[0] * h[0] + nu[1] * h[1] + nu[2] * h[2], s2a, h_min)
+    return (F[0], H, F[2], F[3], _c_h(H, h, om))
 
 
 def _eval(F, alpha, x, y, z, xa, xb):
@@ -169,9 +188,10 @@ def _line(hh0, xa0, xb0, h0, h1, n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_mi
 
     Inputs interpolated at every stage (nlerp for h, linear for the twist), H held from each
     sub-step's start over its midpoint, the field at a sub-step's end reused as the next
-    one's start. ``F1``: the field at the interval's start if known (the previous interval's
-    end), else None. Returns (h_hat, chi_a, chi_b, failed, field at the end): a sub-step
-    that blows up restarts from the interval's initial state, as in observer.update.
+    one's start. ``F1``: (field, its gains (2 sqrt(alpha), h_min)) at the interval's start
+    if known (the previous interval's end), else None. Returns (h_hat, chi_a, chi_b, failed,
+    (field at the end, gains)): a sub-step that blows up restarts from the interval's
+    initial state, as in observer.update.
     """
     hh, xa, xb = hh0, xa0, xb0
     s2a = 2.0 * math.sqrt(alpha)
@@ -181,6 +201,10 @@ def _line(hh0, xa0, xb0, h0, h1, n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_mi
     failed = False
     if F1 is None:
         F1 = _field(_nlerp(h0, h1, 0.0), n0, o0, s2a, h_min, None)
+    elif F1[1] != (s2a, h_min):
+        F1 = _regain(F1[0], _nlerp(h0, h1, 0.0), n0, o0, s2a, h_min)
+    else:
+        F1 = F1[0]
     for i in range(n_sub):
         F0 = F1
         s = (i + 0.5) / n_sub
@@ -209,7 +233,7 @@ def _line(hh0, xa0, xb0, h0, h1, n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_mi
             hh, na, nb = hh0, xa0, xb0
         xa, xb = _clamp_z(he, na, nb, chi_min, chi_max)
         failed = not ok
-    return hh, xa, xb, failed, F1
+    return hh, xa, xb, failed, (F1, (s2a, h_min))
 
 
 def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, max_substep,
@@ -219,9 +243,9 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
     h_hat, chi_ab, h0, h1: per-line lists; ks: eliminated indices (a list, updated in
     place on a switch); tw0, tw1: (nu, omega) at the interval's ends, one pair for all lines
     or (``per_line``) lists of them. ``memo``: per line, the field at the end of the
-    previous interval with everything it depends on (k, h, nu, omega, alpha, h_min), so that
-    consecutive intervals build the shared one once; a hit is exact (same inputs, same
-    floats). Returns the new (h_hat, chi_ab, ks, failed) lists and the new memo;
+    previous interval with the inputs it depends on (k, h, nu, omega) and its gains, so
+    that consecutive intervals build the shared one once (only H is rebuilt if alpha or
+    h_min changed); a hit is exact (same inputs, same floats). Returns the new (h_hat, chi_ab, ks, failed) lists and the new memo;
     ValueError if every line failed.
     """
     n = len(ks)
@@ -259,7 +283,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         xa, xb = chi_ab[i]
         if k == 1:                        # kept (x, z) become (z', x') after the rotation
             xa, xb = xb, xa
-        key = (k, a, tk[0], tk[1], alpha, h_min)
+        key = (k, a, tk[0], tk[1])
         m = memo[i] if i < len(memo) else None
         start = m[1] if m is not None and m[0] == key else None
         if k == 2:
@@ -272,7 +296,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
             hh = _unperm(hh, k)
             if k == 1:
                 xa, xb = xb, xa
-        new_memo.append(((k, b, tk[2], tk[3], alpha, h_min), F))
+        new_memo.append(((k, b, tk[2], tk[3]), F))
         out_h.append(hh)
         out_c.append((xa, xb))
         failed.append(f)

@@ -108,8 +108,32 @@ def _key(stamp):
     return int(round(stamp * 1e6))      # microseconds: float stamps do not round-trip
 
 
-def dds(rates=(100, 300, 500, 1000), n_latency=300):
-    """Measure the estimator node in its own process (console script, its YAML config)."""
+def echo():
+    """Run the floor's stand-in: the estimator's subscriptions, no work, normals echoed."""
+    import rclpy
+    from rclpy.node import Node
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import PointCloud2
+
+    from active_sfm_lines.nodes.common import OUT_QOS
+
+    rclpy.init()
+    node = Node('echo')
+    pub = node.create_publisher(PointCloud2, 'lines/estimates', OUT_QOS)
+    node.create_subscription(PointCloud2, 'lines/normals', pub.publish, OUT_QOS)
+    node.create_subscription(Odometry, 'odom', lambda m: None, OUT_QOS)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+
+
+def dds(rates=(100, 300, 500, 1000), n_latency=300, floor=False):
+    """Measure the estimator node in its own process (console script, its YAML config).
+
+    ``floor``: measure :func:`echo` instead (same messages, same loop): what rclpy and Fast
+    DDS cost on this machine before the estimator does anything.
+    """
     import shutil
     import subprocess
 
@@ -125,10 +149,10 @@ def dds(rates=(100, 300, 500, 1000), n_latency=300):
 
     exe = os.path.join(os.path.dirname(sys.executable), 'estimator')
     exe = exe if os.path.exists(exe) else shutil.which('estimator')
-    proc = subprocess.Popen([exe, '--ros-args', '--params-file', config_file('estimator'),
-                             '-p', f'max_substep:={PARAMS["max_substep"]}',
-                             '-p', 'id_timeout:=5.0'],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cmd = ([sys.executable, os.path.abspath(__file__), '--echo'] if floor else
+           [exe, '--ros-args', '--params-file', config_file('estimator'),
+            '-p', f'max_substep:={PARAMS["max_substep"]}', '-p', 'id_timeout:=5.0'])
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -220,10 +244,13 @@ def main():
           f'{np.median(lat) * 1e3:.3f} | {np.percentile(lat, 99) * 1e3:.3f} |')
     print()
     lat, res = dds()
+    floor, _ = dds(rates=(), floor=True)
     print('| estimator node (own process) over DDS, 3 lines | median (ms) | p99 (ms) |')
     print('|---|---|---|')
     print(f'| normals published -> estimate received | {np.median(lat) * 1e3:.3f} | '
           f'{np.percentile(lat, 99) * 1e3:.3f} |')
+    print(f'| floor: an echo node with the same subscriptions and no work (normals '
+          f'republished) | {np.median(floor) * 1e3:.3f} | {np.percentile(floor, 99) * 1e3:.3f} |')
     print()
     print('| node input rate (Hz), 2 s | estimates / sent | last estimate after last input '
           '(ms) | sustained |')
@@ -234,4 +261,7 @@ def main():
 
 
 if __name__ == '__main__':
-    main()
+    if '--echo' in sys.argv:
+        echo()
+    else:
+        main()

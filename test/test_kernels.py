@@ -114,6 +114,14 @@ def test_observer_kernel_memo_is_exact():
     b.update(h1, h2, tw, tw, 0.01)
     np.testing.assert_array_equal(a.h_hat, b.h_hat)
     np.testing.assert_array_equal(a.chi_ab, b.chi_ab)
+    # a new gain between intervals: the memo rebuilds H only, still the same floats
+    for obs in (a, b):
+        obs.set_gains(300.0)
+    b._memo = []
+    a.update(h2, h0, tw, tw, 0.01)
+    b.update(h2, h0, tw, tw, 0.01)
+    np.testing.assert_array_equal(a.h_hat, b.h_hat)
+    np.testing.assert_array_equal(a.chi_ab, b.chi_ab)
 
 
 def test_observer_kernel_bad_input_raises_as_numpy():

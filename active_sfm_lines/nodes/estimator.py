@@ -115,17 +115,19 @@ class EstimatorNode(Node):
     def _on_normals(self, msg):
         try:
             est, t, r = handle_normals(self.core, msg, self.camera_frame)
-            aux = self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period)
-            if aux:
+        except ValueError as exc:
+            self._drop('normals', exc)
+            return
+        self.pub_est.publish(est)        # first: the estimate's latency is what matters
+        if self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period):
+            try:
                 markers = msgs.lines_to_markers(msg.header, r['ids'], r['d'], r['h'], r['l'],
                                                 'estimated', (0.1, 0.4, 1.0, 1.0),
                                                 half_length=self.half_length)
                 status = self._status(msg.header, r)
-        except ValueError as exc:
-            self._drop('normals', exc)
-            return
-        self.pub_est.publish(est)
-        if aux:
+            except ValueError as exc:
+                self._drop('normals (markers, status)', exc)
+                return
             self.t_aux = t
             self.pub_markers.publish(markers)
             self.pub_status.publish(status)
