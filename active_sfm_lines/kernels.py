@@ -245,8 +245,8 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
     or (``per_line``) lists of them. ``memo``: per line, the field at the end of the
     previous interval with the inputs it depends on (k, h, nu, omega) and its gains, so
     that consecutive intervals build the shared one once (only H is rebuilt if alpha or
-    h_min changed); a hit is exact (same inputs, same floats). Returns the new (h_hat, chi_ab, ks, failed) lists and the new memo;
-    ValueError if every line failed.
+    h_min changed); a hit is exact (same inputs, same floats). Returns the new (h_hat,
+    chi_ab, ks, failed) lists and the new memo; ValueError if every line failed.
     """
     n = len(ks)
     if per_line:
