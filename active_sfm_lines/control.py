@@ -328,10 +328,13 @@ class ActiveLaw:
 
     def advance(self, u_lin_dot, dt):
         """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max."""
-        d = np.asarray(u_lin_dot, float)
-        if self.u_lin.ndim == 1 and d.shape == self.u_lin.shape:    # one camera: floats
-            u = [a + dt * b for a, b in zip(self.u_lin.tolist(), d.tolist())]
-            nrm = math.sqrt(sum([v * v for v in u]))
+        if self.u_lin.ndim == 1:                                       # one camera: floats
+            d = kernels.floats(u_lin_dot)
+            u = self.u_lin.tolist()
+            if len(d) != len(u) or d and type(d[0]) is not float:
+                raise ValueError(f'u_lin_dot must have {len(u)} components')
+            u = [a + dt * b for a, b in zip(u, d)]
+            nrm = math.hypot(*u)
             if nrm > self.nu_max:
                 s = self.nu_max / nrm
                 u = [v * s for v in u]

@@ -58,7 +58,10 @@ def step_cost(n_lines, dt=0.005, planar=False, reps=300, rounds=5, runs=None):
         for i in range(r * reps, (r + 1) * reps):
             t0 = time.perf_counter()
             obs.update(hs[i], hs[i + 1], tw, tw, dt)
-            c = law.command(hs[i + 1].reshape(shape), obs.chi().reshape(shape))
+            if runs is None:
+                c = law.command(hs[i + 1], obs.chi())
+            else:
+                c = law.command(hs[i + 1].reshape(shape), obs.chi().reshape(shape))
             law.advance(c['u_lin_dot'], dt)
             times.append(time.perf_counter() - t0)
         rounds_t.append(times[10:])
