@@ -24,7 +24,6 @@ interrupted or failed replay leaves nothing behind.
 
 import csv
 import json
-import math
 import os
 from pathlib import Path
 import shutil
@@ -36,6 +35,7 @@ import numpy as np
 import yaml
 
 from . import metrics, msgs
+from . import params as schema
 from .bagio import BagError, BagExistsError, BagReader, BagWriter
 from .base import Extrinsic
 from .estimator import Estimator
@@ -59,23 +59,7 @@ TOPICS = {
 
 #: The estimator node's parameters used by the core, with the node's defaults and ranges
 #: (nodes/estimator.py declares the same; ``None``: no range).
-_PARAMS = {
-    'alpha': (2000.0, (1e-3, 1e6)),
-    'alpha_final': (0.0, (0.0, 1e6)),
-    'alpha_info': (0.5, (1e-6, 1e6)),
-    'initial_depth': (1.0, (0.05, 100.0)),
-    'id_timeout': (1.0, (0.01, 60.0)),
-    'max_gap': (0.5, (0.001, 10.0)),
-    'odom_hold': (0.05, (0.0, 1.0)),
-    'max_substep': (0.005, (1e-4, 0.1)),
-    'odom_smoothing': (0.0, (0.0, 5.0)),
-    'camera_frame': ('camera_optical_frame', None),
-    'base_frame': ('base_link', None),
-    'camera_xyz': ([0.0, 0.0, 0.3], None),
-    'camera_rpy': ([-1.5707963267948966, 0.0, -1.5707963267948966], None),
-}
-_CORE_KEYS = ('alpha', 'alpha_final', 'alpha_info', 'initial_depth', 'id_timeout', 'max_gap',
-              'odom_hold', 'max_substep', 'odom_smoothing')
+_CORE_KEYS = tuple(p.name for p in schema.ESTIMATOR_CORE)
 
 
 # --------------------------------------------------------------------------------------------
@@ -133,28 +117,9 @@ def estimator_params(params_file=None, overrides=None, node='estimator'):
 
     :raises ValueError: unreadable file, wrong types, or a value out of its range.
     """
-    p = {k: v for k, (v, _) in _PARAMS.items()}
+    p = {q.name: q.default for q in schema.ESTIMATOR}
     _apply_file_and_overrides(p, params_file, node, overrides, 'estimator')
-    for k, (default, rng) in _PARAMS.items():
-        v = p[k]
-        if isinstance(default, float):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f'estimator parameter {k} must be a number, got {v!r}')
-            v = float(v)
-            if not (math.isfinite(v) and rng[0] <= v <= rng[1]):
-                raise ValueError(f'estimator parameter {k} = {v:g} outside its range '
-                                 f'[{rng[0]:g}, {rng[1]:g}]')
-        elif isinstance(default, str):
-            if not isinstance(v, str):
-                raise ValueError(f'estimator parameter {k} must be a string, got {v!r}')
-        else:
-            if (not isinstance(v, (list, tuple)) or len(v) != 3
-                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                               for x in v)):
-                raise ValueError(f'estimator parameter {k} must be 3 numbers, got {v!r}')
-            v = [float(x) for x in v]
-        p[k] = v
-    return p
+    return schema.check(schema.ESTIMATOR, p, 'estimator')
 
 
 def make_estimator(params):
@@ -421,44 +386,15 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
     return res
 
 
-#: The line_tracker node's parameters (nodes/line_tracker.py) with its defaults and ranges.
-_TRACKER_PARAMS = {
-    'camera_frame': ('camera_optical_frame', None),
-    'n_lines': (3, (1, 50)),
-    'endpoints': (None, None),
-    'sample_step': (5.0, (1.0, 100.0)),
-    'search_range': (8, (1, 50)),
-    'threshold': (15.0, (0.1, 255.0)),
-    'profile': ('bar', None),
-    'bar_width': (3.0, (1.0, 30.0)),
-    'min_sites': (8, (2, 1000)),
-    'max_lost_frames': (300, (1, 100000)),
-    'debug_image': (False, None),
-}
-
-
 def tracker_params(params_file=None, overrides=None):
     """line_tracker node parameters from its YAML file (default config/line_tracker.yaml).
 
-    Defaults, ranges and the ``endpoints`` check are the node's; :class:`tracker.TrackerParams`
-    supplies the defaults of the tuning values.
+    Defaults and ranges from :data:`params.TRACKER`, the schema the node declares, and the
+    node's ``endpoints`` check.
     """
-    from .tracker import TrackerParams
-    d = TrackerParams()
-    p = {k: (getattr(d, k) if hasattr(d, k) else v) for k, (v, _) in _TRACKER_PARAMS.items()}
+    p = {q.name: q.default for q in schema.TRACKER}
     _apply_file_and_overrides(p, params_file, 'line_tracker', overrides, 'line_tracker')
-    for k, (_, rng) in _TRACKER_PARAMS.items():
-        v = p[k]
-        if rng is not None:
-            kind = int if isinstance(rng[0], int) else float
-            ok_type = (isinstance(v, int) if kind is int else isinstance(v, (int, float)))
-            if isinstance(v, bool) or not ok_type:
-                raise ValueError(f'line_tracker parameter {k} must be a{"n integer" if kind is int else " number"}, got {v!r}')  # noqa: E501
-            v = kind(v)
-            if not rng[0] <= v <= rng[1]:
-                raise ValueError(f'line_tracker parameter {k} = {v} outside its range '
-                                 f'[{rng[0]}, {rng[1]}]')
-            p[k] = v
+    p = schema.check(schema.TRACKER, p, 'line_tracker')
     ends = [] if p['endpoints'] is None else list(p['endpoints'])
     if len(ends) % 4 or not np.all(np.isfinite(np.asarray(ends, float))):
         raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
@@ -480,9 +416,7 @@ class TrackerCore:
         from .tracker_messages import TrackerSession
         ends = params['endpoints']
         self.session = TrackerSession(
-            TrackerParams(**{k: params[k] for k in (
-                'sample_step', 'search_range', 'threshold', 'profile', 'bar_width',
-                'min_sites', 'max_lost_frames')}),
+            TrackerParams(**{q.name: params[q.name] for q in schema.TRACKER_TUNING}),
             int(params['n_lines']),
             np.asarray(ends, float).reshape(-1, 2, 2) if ends else None,
             params['camera_frame'])

@@ -237,10 +237,11 @@ def test_replay_builds_the_estimator_the_node_builds():
     rclpy.init(args=['--ros-args', '--params-file', config_file('estimator')], context=ctx)
     try:
         node = EstimatorNode(context=ctx)
+        from active_sfm_lines import params as schema
         names = {n for n in node._parameters if n not in
                  ('use_sim_time', 'start_type_description_service', 'marker_half_length',
                   'aux_period')}
-        assert names == set(rp._PARAMS)
+        assert names == {q.name for q in schema.ESTIMATOR}
         p = rp.estimator_params()
         for d in node.describe_parameters(sorted(names)):
             value = node.get_parameter(d.name).value
@@ -248,9 +249,11 @@ def test_replay_builds_the_estimator_the_node_builds():
                 assert value == p[d.name], d.name
             else:
                 assert np.allclose(np.asarray(value, float), p[d.name]), d.name
-            if d.floating_point_range:
+            q = next(q for q in schema.ESTIMATOR if q.name == d.name)
+            assert d.description == q.description and d.read_only == q.read_only, d.name
+            if q.lo is not None:
                 r = d.floating_point_range[0]
-                assert (r.from_value, r.to_value) == rp._PARAMS[d.name][1], d.name
+                assert (r.from_value, r.to_value) == (q.lo, q.hi), d.name
         a, b = node.core, rp.make_estimator(p)
         for attr in ('alpha', 'alpha_final', 'alpha_info', 'initial_depth', 'id_timeout',
                      'max_gap', 'odom_hold', 'gain_bucket'):
@@ -277,9 +280,10 @@ def test_replay_tracks_images_like_the_line_tracker_node(tmp_path):
         node = LineTrackerNode(context=ctx)
         published = []
         node.pub.publish = published.append          # capture, no DDS needed
+        from active_sfm_lines import params as schema
         names = {n for n in node._parameters
                  if n not in ('use_sim_time', 'start_type_description_service')}
-        assert names == set(rp._TRACKER_PARAMS)
+        assert names == {q.name for q in schema.TRACKER}
         p = rp.tracker_params()
         assert p['n_lines'] == node.n_lines and p['camera_frame'] == node.camera_frame
         assert rp.TrackerCore(p).params == node.params

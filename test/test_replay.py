@@ -292,8 +292,11 @@ def test_estimator_params_match_the_node_declarations():
     pytest.importorskip('rclpy')
     from active_sfm_lines.nodes import estimator as node_mod
     p = rp.estimator_params('')
+    from active_sfm_lines import params as schema
     for k, (lo, hi) in node_mod.RANGES.items():
-        assert rp._PARAMS[k][1] == (lo, hi), k
+        assert schema.ranges(schema.ESTIMATOR)[k] == (lo, hi), k
+    with pytest.raises(ValueError, match='alpha = 0 outside its range'):
+        rp.estimator_params('', {'alpha': 0.0})
     assert p['alpha'] == 2000.0 and p['camera_frame'] == 'camera_optical_frame'
     assert Path(rp.default_params_file()).name == 'estimator.yaml'
     assert os.path.exists(rp.default_params_file())

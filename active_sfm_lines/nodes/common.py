@@ -9,6 +9,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from .. import params as schema
 from ..base import Extrinsic
 
 #: Subscriptions to measurements: best effort, so they match reliable and best-effort
@@ -41,15 +42,26 @@ def declare(node, name, default, description, lo=None, hi=None, read_only=False,
     return node.declare_parameter(name, default, d).value
 
 
+def declare_schema(node, params):
+    """Declare every :class:`params.Param` of ``params``; return {name: value}."""
+    out = {}
+    for p in params:
+        if p.array and p.default is None:
+            # declared by type, without a default: an empty list default would be a byte array
+            d = ParameterDescriptor(description=p.description, read_only=p.read_only,
+                                    type=ParameterType.PARAMETER_DOUBLE_ARRAY)
+            v = node.declare_parameter(p.name, rclpy.Parameter.Type.DOUBLE_ARRAY, d).value
+            out[p.name] = None if v is None else list(v)
+        else:
+            out[p.name] = declare(node, p.name, p.default, p.description, p.lo, p.hi,
+                                  p.read_only, p.array)
+    return out
+
+
 def declare_extrinsic(node):
     """Declare the shared extrinsic parameters camera_xyz, camera_rpy; return an Extrinsic."""
-    xyz = declare(node, 'camera_xyz', [0.0, 0.0, 0.3],
-                  'camera optical frame origin in base_link (m), x y z', array=True,
-                  read_only=True)
-    rpy = declare(node, 'camera_rpy', [-1.5707963267948966, 0.0, -1.5707963267948966],
-                  'camera optical frame orientation in base_link, roll pitch yaw (rad, fixed '
-                  'axes as in URDF); the default looks along +x (z forward, x right, y down)',
-                  array=True, read_only=True)
+    v = declare_schema(node, schema.EXTRINSIC)
+    xyz, rpy = v['camera_xyz'], v['camera_rpy']
     if len(xyz) != 3 or len(rpy) != 3:
         raise ValueError('camera_xyz and camera_rpy must have 3 values each')
     return Extrinsic.from_rpy(list(xyz), list(rpy))

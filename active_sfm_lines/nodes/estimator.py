@@ -13,16 +13,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from .common import (declare, declare_extrinsic, NORMALS_QOS, OUT_QOS, result, run,
+from .common import (declare_extrinsic, declare_schema, NORMALS_QOS, OUT_QOS, result, run,
                      SENSOR_QOS, warn_dropped)
 from .. import msgs
+from .. import params as schema
 from ..estimator import Estimator
 from ..estimator_messages import handle_normals, handle_odom
 
 #: parameters that can be changed at run time, with their ranges
-RANGES = {'alpha': (1e-3, 1e6), 'initial_depth': (0.05, 100.0), 'id_timeout': (0.01, 60.0),
-          'max_gap': (0.001, 10.0), 'odom_hold': (0.0, 1.0), 'alpha_final': (0.0, 1e6),
-          'alpha_info': (1e-6, 1e6)}
+RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}
 
 
 class EstimatorNode(Node):
@@ -31,45 +30,12 @@ class EstimatorNode(Node):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
         super().__init__('estimator', **kwargs)
         ext = declare_extrinsic(self)
-        p = {}
-        p['alpha'] = declare(self, 'alpha', 2000.0, 'observer gain alpha of eq. (obs_z)',
-                             *RANGES['alpha'])
-        p['alpha_final'] = declare(self, 'alpha_final', 0.0,
-                                   'gain schedule: alpha of a line decays to this value '
-                                   '(0 = constant alpha)', *RANGES['alpha_final'])
-        p['alpha_info'] = declare(self, 'alpha_info', 0.5,
-                                  'gain schedule: excitation int sigma_1^2 dt over which the '
-                                  'gain decays by 1/e', *RANGES['alpha_info'])
-        p['initial_depth'] = declare(self, 'initial_depth', 1.0,
-                                     'depth (m) of the initial guess chi_hat of a new line',
-                                     *RANGES['initial_depth'])
-        p['id_timeout'] = declare(self, 'id_timeout', 1.0,
-                                  'drop a line id unseen for this long (s, stamp time)',
-                                  *RANGES['id_timeout'])
-        p['max_gap'] = declare(self, 'max_gap', 0.5,
-                               'longest measurement interval (s) integrated; longer gaps '
-                               '(normals or odometry) restart the interval', *RANGES['max_gap'])
-        p['odom_hold'] = declare(self, 'odom_hold', 0.05,
-                                 'hold the newest odometry twist this long (s) past its stamp',
-                                 *RANGES['odom_hold'])
-        max_substep = declare(self, 'max_substep', 0.005, 'longest RK4 sub-step (s)',
-                              1e-4, 0.1, read_only=True)
-        smoothing = declare(self, 'odom_smoothing', 0.0,
-                            'low-pass time constant (s) on odometry twists, 0 = off',
-                            0.0, 5.0, read_only=True)
-        self.camera_frame = declare(self, 'camera_frame', 'camera_optical_frame',
-                                    'required frame_id of lines/normals (empty: any)',
-                                    read_only=True)
-        self.base_frame = declare(self, 'base_frame', 'base_link',
-                                  'required child_frame_id of odom (empty: any)',
-                                  read_only=True)
-        self.half_length = declare(self, 'marker_half_length', 1.0,
-                                   'half length (m) of the line segments drawn in lines/markers',
-                                   0.01, 100.0)
-        self.aux_period = declare(self, 'aux_period', 0.1,
-                                  'publish lines/markers and active_sfm/status at most once '
-                                  'per this stamp interval (s); 0 = with every estimate',
-                                  0.0, 10.0)
+        v = declare_schema(self, [p for p in schema.ESTIMATOR if p not in schema.EXTRINSIC])
+        v.update(declare_schema(self, schema.ESTIMATOR_NODE))
+        self.camera_frame, self.base_frame = v['camera_frame'], v['base_frame']
+        self.half_length, self.aux_period = v['marker_half_length'], v['aux_period']
+        p = {q.name: v[q.name] for q in schema.ESTIMATOR_CORE}
+        max_substep, smoothing = p.pop('max_substep'), p.pop('odom_smoothing')
         self.t_aux = None
         self.core = Estimator(ext, max_substep=max_substep, odom_smoothing=smoothing, **p)
         self.add_on_set_parameters_callback(self._on_set)

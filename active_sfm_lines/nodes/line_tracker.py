@@ -17,14 +17,13 @@ image whose size differs from camera_info, images before any camera_info, duplic
 out-of-order stamps, an invalid camera_info.
 """
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import cv2
 import numpy as np
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from .common import declare, OUT_QOS, run, SENSOR_QOS, warn_dropped
+from .common import declare_schema, OUT_QOS, run, SENSOR_QOS, warn_dropped
+from .. import params as schema
 from ..tracker import TrackerParams
 from ..tracker_messages import Dropped, TrackerSession
 
@@ -34,40 +33,14 @@ class LineTrackerNode(Node):
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
         super().__init__('line_tracker', **kwargs)
-        ro = {'read_only': True}
-        self.camera_frame = declare(self, 'camera_frame', 'camera_optical_frame',
-                                    'frame_id of the normals when the image has none', **ro)
-        self.n_lines = declare(self, 'n_lines', 3, 'lines to initialise from LSD (longest)',
-                               1, 50, **ro)
-        # declared by type, without a default: an empty list default would be a byte array
-        desc = ParameterDescriptor(
-            description='initial endpoints x0 y0 x1 y1 per line (raw px, flat list); unset or '
-                        'empty: the n_lines longest LSD segments',
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=True)
-        ends = self.declare_parameter('endpoints', Parameter.Type.DOUBLE_ARRAY, desc).value
-        ends = [] if ends is None else list(ends)
+        v = declare_schema(self, schema.TRACKER)
+        self.camera_frame, self.n_lines, self.debug = (v['camera_frame'], v['n_lines'],
+                                                       v['debug_image'])
+        ends = [] if v['endpoints'] is None else list(v['endpoints'])
         if len(ends) % 4 or not np.all(np.isfinite(ends)):
             raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
         self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if len(ends) else None
-        d = TrackerParams()
-        self.params = TrackerParams(
-            sample_step=declare(self, 'sample_step', d.sample_step,
-                                'site spacing along a line (px)', 1.0, 100.0, **ro),
-            search_range=declare(self, 'search_range', d.search_range,
-                                 'search +- this many px along the normal', 1, 50, **ro),
-            threshold=declare(self, 'threshold', d.threshold,
-                              'minimum contrast of a site (grey levels)', 0.1, 255.0, **ro),
-            profile=declare(self, 'profile', d.profile,
-                            "'bar' (thin line) or 'edge' (step edge)", **ro),
-            bar_width=declare(self, 'bar_width', d.bar_width, 'bar width (px)', 1.0, 30.0,
-                              **ro),
-            min_sites=declare(self, 'min_sites', d.min_sites,
-                              'a line with fewer inlier sites is lost', 2, 1000, **ro),
-            max_lost_frames=declare(self, 'max_lost_frames', d.max_lost_frames,
-                                    'forget a track lost for this many frames', 1, 100000,
-                                    **ro))
-        self.debug = declare(self, 'debug_image', False,
-                             'publish an annotated image on lines/debug_image', **ro)
+        self.params = TrackerParams(**{p.name: v[p.name] for p in schema.TRACKER_TUNING})
         self.pub = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
         self.pub_debug = (self.create_publisher(Image, 'lines/debug_image', OUT_QOS)
                           if self.debug else None)
