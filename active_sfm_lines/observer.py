@@ -19,6 +19,11 @@ H is evaluated at the sub-step boundaries, the midpoint stages use the start's (
 Switching: when another coordinate of h becomes larger than the eliminated one by a relative
 margin ``hysteresis``, the state is remapped (chi = E(h) chi_ab is kept) so that the estimate
 is continuous.
+
+Two implementations of the same scheme: numpy over the stacked lines (the reference, and the
+path of large batches such as the Monte Carlo runs) and, for the few lines of one camera, the
+scalar kernels of :mod:`.kernels` on Python floats (numpy's call overhead dominates at this
+size); test/test_kernels.py checks that they agree.
 """
 
 import math
