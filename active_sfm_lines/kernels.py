@@ -43,6 +43,7 @@ _I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
+_SQRT3 = math.sqrt(3.0)
 #: Most RK4 sub-steps one interval may take; more means a twist or gap out of range.
 MAX_SUBSTEPS = 10000
 
@@ -55,8 +56,8 @@ def n_substeps(dt, max_substep, alpha, nu, om, chi):
     quadratic term of eq. (chidyn) with 2 |nu| |chi|^2, rotation with |omega|; RK4 is stable
     for rate * step below about 2.8, so a step of 2 / rate is kept, and at most max_substep.
     """
-    nu, om = math.sqrt(3.0) * nu, math.sqrt(3.0) * om
-    rate = 2.0 * math.sqrt(3.0 * alpha) * nu + 2.0 * nu * chi * chi + om
+    nu, om = _SQRT3 * nu, _SQRT3 * om
+    rate = 2.0 * nu * (_SQRT3 * math.sqrt(alpha) + chi * chi) + om
     n = max(dt / max_substep - 1e-9, 0.5 * dt * rate)
     if not n <= MAX_SUBSTEPS:
         raise ValueError(f'an interval of {dt:g} s would need {n:.3g} RK4 sub-steps (limit '

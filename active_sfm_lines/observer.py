@@ -71,7 +71,8 @@ def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
             if not abs(x * x + y * y + z * z - 1.0) <= 1e-6:
                 return None
         (nu0, om0), (nu1, om1) = twist0, twist1
-        nu0, om0, nu1, om1 = (kernels.floats(x) for x in (nu0, om0, nu1, om1))
+        f = kernels.floats
+        nu0, om0, nu1, om1 = f(nu0), f(om0), f(nu1), f(om1)
         flat = nu0 + om0 + nu1 + om1
         per_line = flat[0].__class__ is list
         if per_line:
