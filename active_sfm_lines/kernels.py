@@ -369,6 +369,20 @@ def pinv_rows2(j0, j1, rcond, atol):
     return (c1, c0) if swap else (c0, c1)
 
 
+def _pinv_rank1(j, c, atol):
+    """Pseudo-inverse of the rank-1 2x3 matrix [j^T; c j^T]; returns its two columns.
+
+    J = u s v^T with s = |j| sqrt(1 + c^2): J^+ = j [1, c] / (|j|^2 (1 + c^2)), zero if
+    s <= atol (control.pinv's cutoff).
+    """
+    n2 = (j[0] * j[0] + j[1] * j[1] + j[2] * j[2]) * (1.0 + c * c)
+    if not n2 > atol * atol:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    a = 1.0 / n2
+    c0 = (j[0] * a, j[1] * a, j[2] * a)
+    return c0, (c * c0[0], c * c0[1], c * c0[2])
+
+
 def _inv3(m00, m01, m02, m11, m12, m22):
     """Inverse of a symmetric 3x3 matrix by the adjugate (6 unique entries in and out)."""
     A = m11 * m22 - m12 * m12
@@ -568,7 +582,9 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     J1 = (J10 * inv_n, J11 * inv_n, J12 * inv_n)
     e0 = k1 * (sigma_des[0] - sigma2[0]) - ff * dr0 * inv_n
     e1 = k1 * (sigma_des[1] - sigma2[1]) - ff * dr1 * inv_n
-    c0, c1 = pinv_rows2(J0, J1, rcond, atol)
+    # one line: J = [1; 1/h_k^2] j^T has rank 1 by construction (module docstring of control)
+    pinv2 = (lambda a, b, r, t: _pinv_rank1(a, ihk2, t)) if N == 1 else pinv_rows2
+    c0, c1 = pinv2(J0, J1, rcond, atol)
     # u_dot = J^+ e + s k2 (I - J^+ J) u
     ju0 = J0[0] * u0 + J0[1] * u1 + J0[2] * u2
     ju1 = J1[0] * u0 + J1[1] * u1 + J1[2] * u2
@@ -582,9 +598,9 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
             v0, v1, v2 = u0 / n, u1 / n, u2 / n
             jw0 = J0[0] * v0 + J0[1] * v1 + J0[2] * v2
             jw1 = J1[0] * v0 + J1[1] * v1 + J1[2] * v2
-            t0, t1 = pinv_rows2((J0[0] - jw0 * v0, J0[1] - jw0 * v1, J0[2] - jw0 * v2),
-                                (J1[0] - jw1 * v0, J1[1] - jw1 * v1, J1[2] - jw1 * v2),
-                                rcond, atol)
+            t0, t1 = pinv2((J0[0] - jw0 * v0, J0[1] - jw0 * v1, J0[2] - jw0 * v2),
+                           (J1[0] - jw1 * v0, J1[1] - jw1 * v1, J1[2] - jw1 * v2),
+                           rcond, atol)
             y = [t0[j] * e0 + t1[j] * e1 for j in range(3)]
             vy = v0 * y[0] + v1 * y[1] + v2 * y[2]
             ud = [y[0] - vy * v0, y[1] - vy * v1, y[2] - vy * v2]
