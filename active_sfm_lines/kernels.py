@@ -256,14 +256,14 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
     else:
         nu = max(map(abs, tw0[0] + tw1[0]))
         om = max(map(abs, tw0[1] + tw1[1]))
-        tw = (tuple(tw0[0]), tuple(tw0[1]), tuple(tw1[0]), tuple(tw1[1]))
+        tw = (tw0[0], tw0[1], tw1[0], tw1[1])
         tw_perm = {2: tw}            # the shared twist in the frame of each k
     # h1 with the sign of h0 (h and -h are the same plane); the largest |chi| for the rule
     hs, chi = [], 0.0
     for a, b, k, (xa, xb) in zip(h0, h1, ks, chi_ab):
         if a[0] * b[0] + a[1] * b[1] + a[2] * b[2] < 0:
-            b = (-b[0], -b[1], -b[2])
-        hs.append((tuple(a), tuple(b)))
+            b = [-b[0], -b[1], -b[2]]
+        hs.append((a, b))                  # lists: memo keys compare as lists
         c = chi_norm(b, k, xa, xb)
         if c > chi:
             chi = c
@@ -273,7 +273,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         k = ks[i]
         a, b = hs[i]
         if per_line:
-            tk = (tuple(tw0[0][i]), tuple(tw0[1][i]), tuple(tw1[0][i]), tuple(tw1[1][i]))
+            tk = (tw0[0][i], tw0[1][i], tw1[0][i], tw1[1][i])
             n0, o0, n1, o1 = tk if k == 2 else [_perm(v, k) for v in tk]
         else:
             tk = tw
@@ -288,7 +288,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         m = memo[i] if i < len(memo) else None
         start = m[1] if m is not None and m[0] == key else None
         if k == 2:
-            hh, xa, xb, f, F = _line(tuple(h_hat[i]), xa, xb, a, b, n0, o0, n1, o1, n_sub, dt,
+            hh, xa, xb, f, F = _line(h_hat[i], xa, xb, a, b, n0, o0, n1, o1, n_sub, dt,
                                      alpha, h_min, chi_min, chi_max, start)
         else:
             hh, xa, xb, f, F = _line(_perm(h_hat[i], k), xa, xb, _perm(a, k), _perm(b, k),
