@@ -3,8 +3,9 @@
 The few lines of one camera (the nodes, the replay) are too small for numpy: on 2x3 matrices
 the cost of a numpy call is hundreds of times that of its arithmetic. These kernels evaluate
 the same equations on Python floats, one line at a time, with the closed forms below, and are
-used by :class:`observer.LineObserver` and :class:`control.ActiveLaw` when the batch is
-small; the numpy code stays the reference and the path of large batches (Monte Carlo).
+used by :class:`observer.LineObserver`, :class:`control.ActiveLaw` and
+:class:`estimator.Estimator` (eigenvalues) when the batch is small; the numpy code stays the
+reference and the path of large batches (Monte Carlo).
 test/test_kernels.py checks that both agree to round-off.
 
 Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
