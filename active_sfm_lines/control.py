@@ -268,21 +268,19 @@ class ActiveLaw:
         n = len(hl)
         if not 0 < n <= kernels.MAX_LINES or len(cl) != n:
             return None
-        try:
-            for (a, b, c), (d, e, f) in zip(hl, cl):   # n 3-vectors each, else not for us
-                pass
+        try:       # n unit 3-vectors and n finite 3-vectors, else the numpy path raises
+            for (x, y, z), (a, b, c) in zip(hl, cl):
+                if not (abs(x * x + y * y + z * z - 1.0) <= 1e-6 and math.isfinite(a + b + c)):
+                    return None
         except (TypeError, ValueError):
             return None
         ks = None if k is None else np.broadcast_to(np.asarray(k, np.intp), (n,)).tolist()
         u = self.u_lin.tolist()
         n_lin, n_ang = len(u), self._n_ang
-        out = kernels.law_command(
+        nu, om, u_ang, ud, sigma2, J, h_dot = kernels.law_command(
             hl, cl, ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1, self.k2,
             self._sigma_des, self._sign, self.feedforward, self.nu_max, self.nu_dot_max,
             self.rcond, 1e-12)
-        if out is None:
-            return None
-        nu, om, u_ang, ud, sigma2, J, h_dot = out
         # one array, cut into the outputs (views that do not overlap)
         flat = [*nu, *om, *u, *u_ang[:n_ang], *ud[:n_lin], *sigma2, *J[0][:n_lin],
                 *J[1][:n_lin]]

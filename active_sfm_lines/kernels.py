@@ -449,16 +449,13 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
                 rcond, atol):
     """ActiveLaw.command for the N lines of one camera; see :mod:`control`.
 
-    h, chi: lists of 3-vectors; ks: eliminated indices (None: argmax |h|); u: u_lin padded
+    h, chi: lists of unit and of finite 3-vectors (checked by the caller); ks: eliminated
+    indices (None: argmax |h|); u: u_lin padded
     to 3 entries; P, Q, S: the actuation maps padded to 3x3 (zero columns), row-major
     9-tuples. Zero padding is exact: padded columns give zero rows and columns in G and J,
     which the pseudo-inverses leave at zero. Returns (nu, omega, u_ang, u_dot, sigma2,
-    (J0, J1), h_dot per line), u_ang and u_dot padded to 3, or None if an h is not unit or
-    a chi not finite (the caller's checks then raise).
+    (J0, J1), h_dot per line), u_ang and u_dot padded to 3.
     """
-    for (x, y, z), c in zip(h, chi):
-        if not (abs(x * x + y * y + z * z - 1.0) <= 1e-6 and math.isfinite(c[0] + c[1] + c[2])):
-            return None
     if ks is None:
         ks = [a.index(max(a)) for a in (list(map(abs, v)) for v in h)]
     P00, P01, P02, P10, P11, P12, P20, P21, P22 = P
