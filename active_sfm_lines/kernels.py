@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from .dynamics import OTHERS
+
 _F64 = np.dtype(float)
 
 
@@ -39,7 +41,7 @@ def floats(x):
 #: Longest batch handled by the scalar kernels; larger banks use numpy.
 MAX_LINES = 16
 
-_OTHERS = ((1, 2), (0, 2), (0, 1))
+_OTHERS = tuple(map(tuple, OTHERS.tolist()))      # dynamics.OTHERS as plain ints
 _I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -314,10 +316,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         if abs(h[0]) > lim or abs(h[1]) > lim or abs(h[2]) > lim:
             av = list(map(abs, h))
             best = av.index(max(av))
-            c = [0.0, 0.0, 0.0]
-            o = _OTHERS[k]
-            c[o[0]], c[o[1]] = out_c[i]
-            c[k] = -(h[o[0]] * c[o[0]] + h[o[1]] * c[o[1]]) / h[k]
+            c = chi_lines([h], [k], [out_c[i]])[0]
             o = _OTHERS[best]
             out_c[i] = (c[o[0]], c[o[1]])
             ks[i] = best
