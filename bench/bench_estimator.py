@@ -72,7 +72,6 @@ def core_rate(rate, seconds=2.0):
 def node_callback(n=600):
     """Seconds spent in EstimatorNode._on_normals (parse, core, build and publish), no DDS."""
     import rclpy
-    from std_msgs.msg import Header
     from rclpy.parameter import Parameter
 
     from active_sfm_lines.nodes.estimator import EstimatorNode
@@ -87,14 +86,8 @@ def node_callback(n=600):
     try:
         for k in range(n):
             t = k / 30
-            w.advance(t)
-            v, om = w.odom_twist()
-            o = msgs.odom_msg(Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
-                              'base_link', (0.0, 0.0, 0.0), v, om)
+            o, msg = _messages(w, t)
             node._on_odom(o)
-            ids, h = w.normals()
-            hdr = Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='camera_optical_frame')
-            msg = msgs.normals_to_cloud(hdr, ids, h)
             t0 = time.perf_counter()
             node._on_normals(msg)
             lat.append(time.perf_counter() - t0)
@@ -102,6 +95,18 @@ def node_callback(n=600):
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     return np.array(lat[20:])
+
+
+def _messages(w, t):
+    """Advance the world to t; return (Odometry, lines/normals PointCloud2) at 1000 + t."""
+    from std_msgs.msg import Header
+    w.advance(t)
+    v, om = w.odom_twist()
+    o = msgs.odom_msg(Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
+                      'base_link', (0.0, 0.0, 0.0), v, om)
+    ids, h = w.normals()
+    hdr = Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='camera_optical_frame')
+    return o, msgs.normals_to_cloud(hdr, ids, h)
 
 
 def _key(stamp):
@@ -142,7 +147,6 @@ def dds(rates=(100, 300, 500, 1000), n_latency=300, floor=False):
     from rclpy.node import Node
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import PointCloud2
-    from std_msgs.msg import Header
 
     from active_sfm_lines.nodes.common import OUT_QOS
     from active_sfm_lines.nodes.loop import config_file
@@ -169,14 +173,8 @@ def dds(rates=(100, 300, 500, 1000), n_latency=300, floor=False):
     state = {'t': 0.0}
 
     def send(t):
-        w.advance(t)
-        v, om = w.odom_twist()
-        o = msgs.odom_msg(Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='odom'),
-                          'base_link', (0.0, 0.0, 0.0), v, om)
+        o, msg = _messages(w, t)
         pub_o.publish(o)
-        ids, h = w.normals()
-        hdr = Header(stamp=msgs.sec_to_stamp(1000 + t), frame_id='camera_optical_frame')
-        msg = msgs.normals_to_cloud(hdr, ids, h)
         t0 = time.perf_counter()
         pub_n.publish(msg)
         return _key(1000 + t), t0
