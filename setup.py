@@ -41,10 +41,10 @@ setup(
     entry_points={
         'console_scripts': [
             'active-sfm-lines = active_sfm_lines.cli:main',
-            'line_tracker = active_sfm_lines.nodes.line_tracker:main',
-            'estimator = active_sfm_lines.nodes.estimator:main',
-            'controller = active_sfm_lines.nodes.controller:main',
-            'sim_base = active_sfm_lines.nodes.sim_base:main',
+            'line_tracker = active_sfm_lines.ros.nodes.line_tracker:main',
+            'estimator = active_sfm_lines.ros.nodes.estimator:main',
+            'controller = active_sfm_lines.ros.nodes.controller:main',
+            'sim_base = active_sfm_lines.ros.nodes.sim_base:main',
         ],
     },
 )

@@ -9,9 +9,9 @@ import sys
 
 import numpy as np
 
-from . import metrics
-from .metrics import write_json
-from .simulation import paper_scenario, planar_scenario, SimConfig
+from .core import metrics
+from .core.metrics import write_json
+from .core.simulation import paper_scenario, planar_scenario, SimConfig
 
 
 def _sim_args(p):
@@ -154,7 +154,7 @@ def main(argv=None):
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo)
-    from . import bag_cli
+    from .bags import cli as bag_cli
     bag_cli.register(sub)
     a = ap.parse_args(argv)
     try:

@@ -10,9 +10,9 @@ import os
 
 import numpy as np
 
-from . import metrics
-from .base import Extrinsic
-from .geometry import yaw_matrix
+from .core import metrics
+from .core.extrinsic import Extrinsic
+from .core.geometry import yaw_matrix
 
 
 def _pose_at(odom, t):
@@ -117,13 +117,13 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     sim = {'n_lines': int(n_lines), 'seed': int(seed)}
     bag = None
     if record:
-        from .record import demo_topics, record_demo
+        from .bags.record import demo_topics, record_demo
         rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
                                   topics=demo_topics(measurements), sim=sim,
                                   measurements=measurements)
         bag = {'path': os.path.abspath(record), 'storage': storage, 'messages': counts}
     else:
-        from .nodes.loop import run_loop
+        from .ros.loop import run_loop
         rec = run_loop(duration, sim=sim, measurements=measurements)
     errs = rec.errors()
     if not errs:

@@ -9,7 +9,7 @@ accepted or refused the same way by both.
 from dataclasses import dataclass
 import math
 
-from .tracker import TrackerParams
+from .vision.tracker import TrackerParams
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from active_sfm_lines import dynamics as dyn  # noqa: E402
-from active_sfm_lines.control import ActiveLaw, Planar  # noqa: E402
-from active_sfm_lines.observer import LineObserver  # noqa: E402
-from active_sfm_lines.simulation import (paper_scenario, planar_scenario,  # noqa: E402
-                                         SimConfig)
+from active_sfm_lines.core import dynamics as dyn  # noqa: E402
+from active_sfm_lines.core.law import ActiveLaw, Planar  # noqa: E402
+from active_sfm_lines.core.observer import LineObserver  # noqa: E402
+from active_sfm_lines.core.simulation import (paper_scenario, planar_scenario,  # noqa: E402
+                                              SimConfig)
 
 
 def step_cost(n_lines, dt=0.005, planar=False, reps=300, rounds=5, runs=None):

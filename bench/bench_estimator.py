@@ -23,9 +23,9 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-from active_sfm_lines import msgs  # noqa: E402
-from active_sfm_lines.estimator import Estimator  # noqa: E402
-from active_sfm_lines.sim_world import SimWorld  # noqa: E402
+from active_sfm_lines.ros import msgs  # noqa: E402
+from active_sfm_lines.core.estimator import Estimator  # noqa: E402
+from active_sfm_lines.sim.world import SimWorld  # noqa: E402
 
 PARAMS = dict(alpha=300.0, alpha_final=5.0, alpha_info=0.3, max_substep=0.034)
 
@@ -74,7 +74,7 @@ def node_callback(n=600):
     import rclpy
     from rclpy.parameter import Parameter
 
-    from active_sfm_lines.nodes.estimator import EstimatorNode
+    from active_sfm_lines.ros.nodes.estimator import EstimatorNode
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -120,7 +120,7 @@ def echo():
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import PointCloud2
 
-    from active_sfm_lines.nodes.common import OUT_QOS
+    from active_sfm_lines.ros.nodes.common import OUT_QOS
 
     rclpy.init()
     node = Node('echo')
@@ -148,8 +148,8 @@ def dds(rates=(100, 300, 500, 1000), n_latency=300, floor=False):
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import PointCloud2
 
-    from active_sfm_lines.nodes.common import OUT_QOS
-    from active_sfm_lines.nodes.loop import config_file
+    from active_sfm_lines.ros.nodes.common import OUT_QOS
+    from active_sfm_lines.ros.loop import config_file
 
     exe = os.path.join(os.path.dirname(sys.executable), 'estimator')
     exe = exe if os.path.exists(exe) else shutil.which('estimator')

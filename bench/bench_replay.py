@@ -21,11 +21,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
-from active_sfm_lines import msgs  # noqa: E402
-from active_sfm_lines.bagio import BagReader  # noqa: E402
-from active_sfm_lines.record import record_sim, sim_command  # noqa: E402
-from active_sfm_lines.replay import (estimator_params, NodeCore, replay,  # noqa: E402
-                                     replay_bag)
+from active_sfm_lines.ros import msgs  # noqa: E402
+from active_sfm_lines.bags.bagio import BagReader  # noqa: E402
+from active_sfm_lines.bags.record import record_sim, sim_command  # noqa: E402
+from active_sfm_lines.bags.replay import (estimator_params, NodeCore, replay,  # noqa: E402
+                                          replay_bag)
 
 GOAL_NORMALS = 50.0
 GOAL_IMAGES = 5.0

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines import control as ctl
-from active_sfm_lines import dynamics as dyn
-from active_sfm_lines import geometry as g
-from active_sfm_lines.observer import LineObserver
+from active_sfm_lines.core import law as ctl
+from active_sfm_lines.core import dynamics as dyn
+from active_sfm_lines.core import geometry as g
+from active_sfm_lines.core.observer import LineObserver
 
 BAD = [np.nan, np.inf, -np.inf]
 

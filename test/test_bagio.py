@@ -1,4 +1,4 @@
-"""Tests for active_sfm_lines.bagio (rosbag2 bag writing and reading through rosbags)."""
+"""Tests for active_sfm_lines.bags.bagio (rosbag2 bag writing and reading through rosbags)."""
 
 import json
 import os
@@ -18,10 +18,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 import yaml
 
-from active_sfm_lines import bagio
-from active_sfm_lines.bagio import (BagError, BagExistsError, BagReader, BagTopicError,
-                                    BagWriter)
-from active_sfm_lines.msgs import cloud_to_normals, normals_to_cloud
+from active_sfm_lines.bags import bagio
+from active_sfm_lines.bags.bagio import (BagError, BagExistsError, BagReader, BagTopicError,
+                                         BagWriter)
+from active_sfm_lines.ros.msgs import cloud_to_normals, normals_to_cloud
 
 TYPES = {
     '/odom': 'nav_msgs/msg/Odometry',

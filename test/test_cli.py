@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from active_sfm_lines.cli import main
-from active_sfm_lines.metrics import convergence_time
+from active_sfm_lines.core.metrics import convergence_time
 
 
 def test_simulate_writes_figures_and_json(tmp_path, capsys):

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines import control as ctl
-from active_sfm_lines import dynamics as dyn
-from active_sfm_lines.base import Extrinsic
-from active_sfm_lines.observer import gain_matrix
-from active_sfm_lines.simulation import paper_scenario, planar_scenario, SimConfig
+from active_sfm_lines.core import law as ctl
+from active_sfm_lines.core import dynamics as dyn
+from active_sfm_lines.core.extrinsic import Extrinsic
+from active_sfm_lines.core.observer import gain_matrix
+from active_sfm_lines.core.simulation import paper_scenario, planar_scenario, SimConfig
 
 
 def _unit(rng, n=None):

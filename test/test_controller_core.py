@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines.controller import Controller
-from active_sfm_lines.estimator import Estimator
-from active_sfm_lines.geometry import line_error
-from active_sfm_lines.sim_world import SimWorld
+from active_sfm_lines.core.supervisor import Controller
+from active_sfm_lines.core.estimator import Estimator
+from active_sfm_lines.core.geometry import line_error
+from active_sfm_lines.sim.world import SimWorld
 
 
 def _inputs(c, w, t):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines import dynamics as dyn
-from active_sfm_lines.geometry import (binormalized_from_euclidean, line_from_point_direction,
-                                       se3_exp, transform_line)
+from active_sfm_lines.core import dynamics as dyn
+from active_sfm_lines.core.geometry import (binormalized_from_euclidean, line_from_point_direction,
+                                            se3_exp, transform_line)
 
 EPS = 1e-5
 

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines.base import Extrinsic
-from active_sfm_lines.dynamics import paper_twist
-from active_sfm_lines.estimator import ConvergenceMonitor, Estimator, initial_chi, TwistBuffer
-from active_sfm_lines.geometry import line_error
-from active_sfm_lines.observer import LineObserver
-from active_sfm_lines.sim_world import SimWorld
+from active_sfm_lines.core.extrinsic import Extrinsic
+from active_sfm_lines.core.dynamics import paper_twist
+from active_sfm_lines.core.estimator import ConvergenceMonitor, Estimator, initial_chi, TwistBuffer
+from active_sfm_lines.core.geometry import line_error
+from active_sfm_lines.core.observer import LineObserver
+from active_sfm_lines.sim.world import SimWorld
 
 
 def test_initial_chi_orthogonal_with_depth():

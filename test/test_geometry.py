@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines import geometry as g
-from active_sfm_lines.base import Extrinsic
+from active_sfm_lines.core import geometry as g
+from active_sfm_lines.core.extrinsic import Extrinsic
 
 
 def test_conversions_round_trip():

@@ -8,10 +8,10 @@ the error is measured against ground_truth/lines with the paper's metric.
 import numpy as np
 import pytest
 
-from active_sfm_lines.metrics import convergence_time
+from active_sfm_lines.core.metrics import convergence_time
 
 rclpy = pytest.importorskip('rclpy')
-from active_sfm_lines.nodes.loop import run_loop  # noqa: E402
+from active_sfm_lines.ros.loop import run_loop  # noqa: E402
 
 
 def test_three_lines_from_images_each_below_0_02_within_10_s():

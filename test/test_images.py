@@ -6,7 +6,7 @@ import pytest
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from active_sfm_lines import msgs
+from active_sfm_lines.ros import msgs
 
 
 def _img(enc, arr, step_pad=0, big=False):

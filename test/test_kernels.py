@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines import kernels
-from active_sfm_lines.control import ActiveLaw, pinv, Planar
-from active_sfm_lines.observer import LineObserver
+from active_sfm_lines.core import kernels
+from active_sfm_lines.core.law import ActiveLaw, pinv, Planar
+from active_sfm_lines.core.observer import LineObserver
 
 
 def _unit(rng, n):
@@ -220,7 +220,7 @@ def test_scalar_eigenvalues_estimate_and_chi_match_numpy():
     chi = np.cross(h, rng.normal(size=(5, 3)))
     nu = rng.normal(size=3)
     k = np.argmax(np.abs(h), -1)
-    from active_sfm_lines.control import eigenvalues
+    from active_sfm_lines.core.law import eigenvalues
     np.testing.assert_allclose(kernels.eigenvalues(nu.tolist(), h.tolist(), k.tolist()),
                                eigenvalues(nu[None, :], h, k), rtol=1e-12)
     a, b = _pair()

@@ -1,4 +1,4 @@
-"""Tests for active_sfm_lines.msgs (message <-> numpy conversions)."""
+"""Tests for active_sfm_lines.ros.msgs (message <-> numpy conversions)."""
 
 import importlib.util
 import math
@@ -18,7 +18,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from active_sfm_lines import msgs
+from active_sfm_lines.ros import msgs
 
 F32, F64, U32, I32 = PointField.FLOAT32, PointField.FLOAT64, PointField.UINT32, PointField.INT32
 _STRUCT = {F32: 'f', F64: 'd', U32: 'I', I32: 'i', PointField.UINT8: 'B'}
@@ -697,7 +697,7 @@ def test_twist_msg_rejects(v, stamped, hdr, match):
 
 def test_module_does_not_import_rclpy():
     """msgs.py stays importable without rclpy."""
-    path = importlib.util.find_spec('active_sfm_lines.msgs').origin
+    path = importlib.util.find_spec('active_sfm_lines.ros.msgs').origin
     code = ('import importlib.util, sys\n'
             f'spec = importlib.util.spec_from_file_location("m", {path!r})\n'
             'spec.loader.exec_module(importlib.util.module_from_spec(spec))\n'

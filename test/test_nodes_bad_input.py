@@ -24,12 +24,12 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
-from active_sfm_lines import msgs
-from active_sfm_lines.nodes.common import OUT_QOS, SENSOR_QOS
-from active_sfm_lines.nodes.controller import ControllerNode
-from active_sfm_lines.nodes.estimator import EstimatorNode
-from active_sfm_lines.nodes.sim_base import SimBaseNode
-from active_sfm_lines.sim_world import SimWorld
+from active_sfm_lines.ros import msgs
+from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
+from active_sfm_lines.ros.nodes.controller import ControllerNode
+from active_sfm_lines.ros.nodes.estimator import EstimatorNode
+from active_sfm_lines.ros.nodes.sim_base import SimBaseNode
+from active_sfm_lines.sim.world import SimWorld
 
 rclpy = pytest.importorskip('rclpy')
 

@@ -7,10 +7,10 @@ config/*.yaml; the error is measured against ground_truth/lines with the paper's
 import numpy as np
 import pytest
 
-from active_sfm_lines.metrics import convergence_time
+from active_sfm_lines.core.metrics import convergence_time
 
 rclpy = pytest.importorskip('rclpy')
-from active_sfm_lines.nodes.loop import run_loop  # noqa: E402
+from active_sfm_lines.ros.loop import run_loop  # noqa: E402
 
 
 def _check(rec, n_lines, horizon, threshold):

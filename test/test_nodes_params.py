@@ -4,10 +4,10 @@ from rcl_interfaces.msg import ParameterType
 import pytest
 from rclpy.parameter import Parameter
 
-from active_sfm_lines.nodes.controller import ControllerNode
-from active_sfm_lines.nodes.estimator import EstimatorNode
-from active_sfm_lines.nodes.line_tracker import LineTrackerNode
-from active_sfm_lines.nodes.sim_base import SimBaseNode
+from active_sfm_lines.ros.nodes.controller import ControllerNode
+from active_sfm_lines.ros.nodes.estimator import EstimatorNode
+from active_sfm_lines.ros.nodes.line_tracker import LineTrackerNode
+from active_sfm_lines.ros.nodes.sim_base import SimBaseNode
 
 rclpy = pytest.importorskip('rclpy')
 

@@ -25,10 +25,10 @@ from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import PointCloud2
 
-from active_sfm_lines import msgs
-from active_sfm_lines.geometry import line_error
-from active_sfm_lines.nodes.common import OUT_QOS, SENSOR_QOS
-from active_sfm_lines.nodes.loop import config_file
+from active_sfm_lines.ros import msgs
+from active_sfm_lines.core.geometry import line_error
+from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
+from active_sfm_lines.ros.loop import config_file
 
 NODES = ('sim_base', 'estimator', 'controller')
 #: one line; the base starts moving 3 s after the first command, so that the probe has

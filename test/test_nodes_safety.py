@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-from active_sfm_lines.nodes.loop import run_loop  # noqa: E402
+from active_sfm_lines.ros.loop import run_loop  # noqa: E402
 
 LIMITS = {'speed_max': 0.3, 'accel_max': 0.8, 'wz_max': 0.2, 'wz_accel_max': 1.5,
           'input_timeout': 0.25}

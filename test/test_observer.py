@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from active_sfm_lines import dynamics as dyn
-from active_sfm_lines.geometry import (binormalized_from_euclidean, line_error, se3_exp,
-                                       transform_line)
-from active_sfm_lines.observer import LineObserver
-from active_sfm_lines.simulation import paper_scenario, SimConfig
+from active_sfm_lines.core import dynamics as dyn
+from active_sfm_lines.core.geometry import (binormalized_from_euclidean, line_error, se3_exp,
+                                            transform_line)
+from active_sfm_lines.core.observer import LineObserver
+from active_sfm_lines.core.simulation import paper_scenario, SimConfig
 
 
 def test_twenty_random_lines_converge_by_two_seconds():
@@ -129,7 +129,7 @@ def test_thirty_hz_measurements_converge():
 
 def test_montecarlo_two_hundred_lines():
     """Acceptance: 200 seeded random lines, no failure, median convergence time <= 1 s."""
-    from active_sfm_lines.metrics import montecarlo_summary
+    from active_sfm_lines.core.metrics import montecarlo_summary
     res = paper_scenario(SimConfig(), runs=200, seed=0)
     s = montecarlo_summary(res.error[-1], res.convergence_time())
     assert s['failures'] == 0
@@ -171,7 +171,7 @@ def test_bad_step_and_twist_raise():
 @pytest.mark.parametrize('seed', range(4))
 def test_observer_field_is_eq_obs_z(seed):
     """The fused vector field equals eq. (obs_z) written with the dynamics module."""
-    from active_sfm_lines.observer import gain_matrix
+    from active_sfm_lines.core.observer import gain_matrix
     rng = np.random.default_rng(seed)
     h = rng.normal(size=(3, 3))
     h /= np.linalg.norm(h, axis=-1, keepdims=True)

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from active_sfm_lines.paths import config_file
+from active_sfm_lines.ros.paths import config_file
 
 
 def test_config_found_and_missing_named():
@@ -24,7 +24,7 @@ def test_installed_share_directory_is_searched(tmp_path):
     pkg = tmp_path / 'site' / 'active_sfm_lines'
     pkg.mkdir(parents=True)
     src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                       'active_sfm_lines', 'paths.py')
+                       'active_sfm_lines', 'ros', 'paths.py')
     (pkg / 'paths.py').write_text(open(src).read())
     code = ('import sys; sys.prefix = sys.argv[1]; sys.path.insert(0, sys.argv[2]); '
             'import paths; print(paths.config_file("estimator"))')

@@ -26,14 +26,15 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from active_sfm_lines import cli, msgs  # noqa: E402
-from active_sfm_lines.bagio import BagReader, BagWriter  # noqa: E402
-from active_sfm_lines.geometry import line_error  # noqa: E402
-from active_sfm_lines.nodes.estimator import EstimatorNode  # noqa: E402
-from active_sfm_lines.nodes.loop import config_file  # noqa: E402
-from active_sfm_lines.play import BagPlayer  # noqa: E402
-from active_sfm_lines.record import BagRecorder, record, record_demo, record_sim  # noqa: E402
-from active_sfm_lines.replay import replay_bag  # noqa: E402
+from active_sfm_lines import cli  # noqa: E402
+from active_sfm_lines.ros import msgs  # noqa: E402
+from active_sfm_lines.bags.bagio import BagReader, BagWriter  # noqa: E402
+from active_sfm_lines.core.geometry import line_error  # noqa: E402
+from active_sfm_lines.ros.nodes.estimator import EstimatorNode  # noqa: E402
+from active_sfm_lines.ros.loop import config_file  # noqa: E402
+from active_sfm_lines.bags.play import BagPlayer  # noqa: E402
+from active_sfm_lines.bags.record import BagRecorder, record, record_demo, record_sim  # noqa: E402
+from active_sfm_lines.bags.replay import replay_bag  # noqa: E402
 
 
 def _spin(ctx, nodes, seconds, until=None):
@@ -232,7 +233,7 @@ def test_play_cli_publishes_everything(tmp_path, capsys):
 
 def test_replay_builds_the_estimator_the_node_builds():
     """Same declared parameters, defaults, ranges and the same core as the estimator node."""
-    from active_sfm_lines import replay as rp
+    from active_sfm_lines.bags import replay as rp
     ctx = rclpy.Context()
     rclpy.init(args=['--ros-args', '--params-file', config_file('estimator')], context=ctx)
     try:
@@ -270,8 +271,8 @@ def test_replay_builds_the_estimator_the_node_builds():
 
 def test_replay_tracks_images_like_the_line_tracker_node(tmp_path):
     """The offline TrackerCore publishes what LineTrackerNode publishes, image for image."""
-    from active_sfm_lines import replay as rp
-    from active_sfm_lines.nodes.line_tracker import LineTrackerNode
+    from active_sfm_lines.bags import replay as rp
+    from active_sfm_lines.ros.nodes.line_tracker import LineTrackerNode
     bag = tmp_path / 'img'
     record_sim(bag, duration=1.0, images=True)
     ctx = rclpy.Context()

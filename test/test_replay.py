@@ -14,9 +14,11 @@ import pytest
 from rosbags.rosbag2 import Reader
 import yaml
 
-from active_sfm_lines import cli, msgs, replay as rp
-from active_sfm_lines.bagio import BagReader, BagWriter
-from active_sfm_lines.record import record_sim
+from active_sfm_lines import cli
+from active_sfm_lines.ros import msgs
+from active_sfm_lines.bags import replay as rp
+from active_sfm_lines.bags.bagio import BagReader, BagWriter
+from active_sfm_lines.bags.record import record_sim
 
 
 @pytest.fixture(scope='module')
@@ -290,7 +292,7 @@ def test_image_bag_runs_the_tracker_first(tmp_path, capsys):
 def test_estimator_params_match_the_node_declarations():
     """The replay's defaults and ranges are the estimator node's (no YAML file)."""
     pytest.importorskip('rclpy')
-    from active_sfm_lines.nodes import estimator as node_mod
+    from active_sfm_lines.ros.nodes import estimator as node_mod
     p = rp.estimator_params('')
     from active_sfm_lines import params as schema
     for k, (lo, hi) in node_mod.RANGES.items():

@@ -10,15 +10,15 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header
 
-from active_sfm_lines import msgs
-from active_sfm_lines.render import true_normals
-from active_sfm_lines.sim_world import CameraModel, SimWorld
+from active_sfm_lines.ros import msgs
+from active_sfm_lines.vision.render import true_normals
+from active_sfm_lines.sim.world import CameraModel, SimWorld
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
-from active_sfm_lines.nodes.common import OUT_QOS, SENSOR_QOS  # noqa: E402
-from active_sfm_lines.nodes.line_tracker import LineTrackerNode  # noqa: E402
+from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS  # noqa: E402
+from active_sfm_lines.ros.nodes.line_tracker import LineTrackerNode  # noqa: E402
 
 FRAME = 'camera_optical_frame'
 
@@ -199,7 +199,7 @@ def test_initialises_from_lsd_without_endpoints():
 
 
 def test_sim_base_image_mode_publishes_images_not_normals():
-    from active_sfm_lines.nodes.sim_base import SimBaseNode
+    from active_sfm_lines.ros.nodes.sim_base import SimBaseNode
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:

@@ -34,7 +34,7 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kernels
-from .base import Extrinsic
+from .extrinsic import Extrinsic
 from .geometry import check_finite
 from .observer import LineObserver
 

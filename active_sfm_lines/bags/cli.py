@@ -2,7 +2,7 @@
 
 Wired into cli.py with::
 
-    from . import bag_cli
+    from .bags import cli as bag_cli
     bag_cli.register(sub)
 
 Each subcommand accepts ``--json PATH``. Errors in the input (missing topic, unreadable
@@ -14,7 +14,7 @@ behind, and ends ``record``/``play`` normally (the bag is finished).
 import os
 import sys
 
-from .metrics import write_json
+from ..core.metrics import write_json
 
 __all__ = ['register', 'cmd_replay', 'cmd_play', 'cmd_record']
 

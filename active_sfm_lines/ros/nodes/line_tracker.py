@@ -23,9 +23,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from .common import declare_schema, OUT_QOS, run, SENSOR_QOS, warn_dropped
-from .. import params as schema
-from ..tracker import TrackerParams
-from ..tracker_messages import Dropped, TrackerSession
+from ... import params as schema
+from ...vision.tracker import TrackerParams
+from ..tracker_io import Dropped, TrackerSession
 
 
 class LineTrackerNode(Node):

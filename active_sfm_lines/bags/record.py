@@ -17,7 +17,7 @@ import time
 import numpy as np
 from rclpy.node import Node
 
-from . import msgs
+from ..ros import msgs
 from .bagio import BagWriter, message_class
 
 __all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS', 'demo_topics',
@@ -197,7 +197,7 @@ def record_demo(path, duration=10.0, storage='mcap', overwrite=False, topics=Non
     ``topics``: ``{name: type}`` (default :data:`DEMO_TOPICS`); ``loop_kw`` go to
     ``run_loop`` (sim, estimator, controller overrides, ...). Returns (Record, counts).
     """
-    from .nodes.loop import run_loop
+    from ..ros.loop import run_loop
     holder = {}
 
     def make(ctx):
@@ -260,7 +260,7 @@ def record_sim(path, duration=5.0, n_lines=3, seed=0, storage='mcap', overwrite=
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Header
 
-    from .sim_world import SimWorld
+    from ..sim.world import SimWorld
     world = SimWorld(n_lines=n_lines, seed=seed, odom_noise=odom_noise,
                      normal_noise=normal_noise, lag=0.1)
     events = []
@@ -271,7 +271,7 @@ def record_sim(path, duration=5.0, n_lines=3, seed=0, storage='mcap', overwrite=
     events.sort()
     counts = {}
     if images:
-        from .render import render_lines
+        from ..vision.render import render_lines
         rng = np.random.default_rng(seed + 1)
     with BagWriter(path, storage=storage, overwrite=overwrite) as w:
         w.add_topic('odom', 'nav_msgs/msg/Odometry')

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 from .common import (declare, declare_extrinsic, OUT_QOS, result, run, SENSOR_QOS,
                      warn_dropped)
 from .. import msgs
-from ..controller import Controller
+from ...core.supervisor import Controller
 
 RANGES = {'k1': (1e-6, 1e3), 'k2': (1e-6, 1e3), 'speed_max': (1e-3, 5.0),
           'accel_max': (1e-3, 20.0), 'wz_max': (1e-3, 5.0), 'wz_accel_max': (1e-3, 50.0),

@@ -9,8 +9,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from .. import params as schema
-from ..base import Extrinsic
+from ... import params as schema
+from ...core.extrinsic import Extrinsic
 
 #: Subscriptions to measurements: best effort, so they match reliable and best-effort
 #: publishers alike (sensor-data QoS).

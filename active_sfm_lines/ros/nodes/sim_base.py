@@ -24,7 +24,7 @@ from visualization_msgs.msg import MarkerArray
 
 from .common import declare, declare_extrinsic, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from .. import msgs
-from ..sim_world import CameraModel, Occluder, SimWorld
+from ...sim.world import CameraModel, Occluder, SimWorld
 
 
 class SimBaseNode(Node):

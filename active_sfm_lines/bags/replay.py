@@ -34,14 +34,15 @@ import time
 import numpy as np
 import yaml
 
-from . import metrics, msgs
-from . import params as schema
+from ..core import metrics
+from ..ros import msgs
+from .. import params as schema
 from .bagio import BagError, BagExistsError, BagReader, BagWriter
-from .base import Extrinsic
-from .estimator import Estimator
-from .estimator_messages import handle_normals, handle_odom
-from .geometry import line_error
-from .paths import config_file
+from ..core.extrinsic import Extrinsic
+from ..core.estimator import Estimator
+from ..ros.estimator_io import handle_normals, handle_odom
+from ..core.geometry import line_error
+from ..ros.paths import config_file
 
 __all__ = ['estimator_params', 'make_estimator', 'default_params_file', 'NodeCore',
            'tracker_params', 'TrackerCore',
@@ -412,8 +413,8 @@ class TrackerCore:
 
     def __init__(self, params):
         """Build from line_tracker parameters (:func:`tracker_params`)."""
-        from .tracker import TrackerParams
-        from .tracker_messages import TrackerSession
+        from ..vision.tracker import TrackerParams
+        from ..ros.tracker_io import TrackerSession
         ends = params['endpoints']
         self.session = TrackerSession(
             TrackerParams(**{q.name: params[q.name] for q in schema.TRACKER_TUNING}),

@@ -10,7 +10,7 @@ import numpy as np
 from std_msgs.msg import Header
 
 from . import msgs
-from .tracker import check_camera, check_camera_image, LineTracker
+from ..vision.tracker import check_camera, check_camera_image, LineTracker
 
 
 class Dropped(ValueError):

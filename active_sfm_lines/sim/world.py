@@ -20,10 +20,10 @@ sequence is unchanged.
 
 import numpy as np
 
-from .base import Extrinsic
-from .geometry import (binormalized_from_euclidean, check_finite, se3_exp, transform_line,
-                       yaw_matrix)
-from .simulation import board_lines, perturb_normals
+from ..core.extrinsic import Extrinsic
+from ..core.geometry import (binormalized_from_euclidean, check_finite, se3_exp, transform_line,
+                             yaw_matrix)
+from ..core.simulation import board_lines, perturb_normals
 
 #: Offsets (m) of the segment centres along each board line (vertical, horizontal,
 #: diagonal) from the point nearest to the camera axis at ``distance``: chosen so that the
@@ -39,7 +39,7 @@ class CameraModel:
     def __init__(self, K=DEFAULT_K, D=None, size=(640, 480), noise_sigma=5.0, blur_px=1.0,
                  texture_seed=0):
         """Validate and store intrinsics K (3x3), distortion D (k1 k2 p1 p2 [k3]), (w, h)."""
-        from .tracker import check_camera, check_camera_image
+        from ..vision.tracker import check_camera, check_camera_image
         self.K, self.D = check_camera(K, D)
         w, h = (int(v) for v in size)
         if w < 8 or h < 8:
@@ -196,12 +196,12 @@ class SimWorld:
 
         Useful to initialise a tracker on the segments (ids in the order of ``ids``).
         """
-        from .render import project_points
+        from ..vision.render import project_points
         return project_points(self.segments_cam(), camera.K, camera.D)
 
     def render(self, camera, occluder=None):
         """Render the segments as a uint8 (h, w) image with ``camera``'s noise and blur."""
-        from .render import render_lines
+        from ..vision.render import render_lines
         return render_lines(self.segments_cam(), camera.K, camera.D, camera.size,
                             rng=self.image_rng, noise_sigma=camera.noise_sigma,
                             blur_px=camera.blur_px, occluder=occluder,

@@ -16,9 +16,9 @@ from visualization_msgs.msg import MarkerArray
 from .common import (declare_extrinsic, declare_schema, NORMALS_QOS, OUT_QOS, result, run,
                      SENSOR_QOS, warn_dropped)
 from .. import msgs
-from .. import params as schema
-from ..estimator import Estimator
-from ..estimator_messages import handle_normals, handle_odom
+from ... import params as schema
+from ...core.estimator import Estimator
+from ..estimator_io import handle_normals, handle_odom
 
 #: parameters that can be changed at run time, with their ranges
 RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}

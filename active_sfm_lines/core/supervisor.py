@@ -23,8 +23,8 @@ limit applies to every non-zero command.
 
 import numpy as np
 
-from .base import Extrinsic
-from .control import ActiveLaw, Planar
+from .extrinsic import Extrinsic
+from .law import ActiveLaw, Planar
 from .estimator import ConvergenceMonitor
 from .geometry import check_finite
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kernels
-from .base import Extrinsic
+from .extrinsic import Extrinsic
 from .geometry import check_finite, check_unit, skew
 
 VARIANTS = ('bounded', 'paper')

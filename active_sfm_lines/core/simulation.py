@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import dynamics as dyn
-from .base import Extrinsic
-from .control import ActiveLaw, best_reachable, Planar, SixDof
+from .extrinsic import Extrinsic
+from .law import ActiveLaw, best_reachable, Planar, SixDof
 from .geometry import binormalized_from_euclidean, line_error, se3_exp, transform_line
 from .metrics import convergence_time
 from .observer import LineObserver

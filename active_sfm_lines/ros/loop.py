@@ -24,14 +24,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 
-from .common import OUT_QOS, SENSOR_QOS
-from .controller import ControllerNode
-from .estimator import EstimatorNode
-from .line_tracker import LineTrackerNode
-from .sim_base import SimBaseNode
-from .. import msgs
-from ..geometry import line_error
-from ..paths import config_file
+from .nodes.common import OUT_QOS, SENSOR_QOS
+from .nodes.controller import ControllerNode
+from .nodes.estimator import EstimatorNode
+from .nodes.line_tracker import LineTrackerNode
+from .nodes.sim_base import SimBaseNode
+from . import msgs
+from ..core.geometry import line_error
+from .paths import config_file
 
 
 @dataclass
