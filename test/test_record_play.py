@@ -32,8 +32,9 @@ from active_sfm_lines.bags.bagio import BagReader, BagWriter  # noqa: E402
 from active_sfm_lines.core.geometry import line_error  # noqa: E402
 from active_sfm_lines.ros.nodes.estimator import EstimatorNode  # noqa: E402
 from active_sfm_lines.ros.loop import config_file  # noqa: E402
-from active_sfm_lines.bags.play import BagPlayer  # noqa: E402
-from active_sfm_lines.bags.record import BagRecorder, record, record_demo, record_sim  # noqa: E402
+from active_sfm_lines.bags.record import record, record_demo, record_sim  # noqa: E402
+from active_sfm_lines.ros.nodes.player import BagPlayer  # noqa: E402
+from active_sfm_lines.ros.nodes.recorder import BagRecorder  # noqa: E402
 from active_sfm_lines.bags.replay import replay_bag  # noqa: E402
 
 
@@ -187,7 +188,8 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
                 ex.spin_once(timeout_sec=0.02)
         th = threading.Thread(target=spin)
         th.start()
-        player = BagPlayer(bag, topics=['odom', 'lines/normals'], context=ctx, delay=0.5)
+        reader = BagReader(bag)
+        player = BagPlayer(reader, topics=['odom', 'lines/normals'], context=ctx, delay=0.5)
         played = player.run()
         t_end = time.monotonic() + 2.0
         while len(got) < played['lines/normals'] and time.monotonic() < t_end:
@@ -195,7 +197,8 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
         sim_now = est.get_clock().now().nanoseconds
         stop.set()
         th.join()
-        player.close()
+        player.destroy_node()
+        reader.close()
         ex.shutdown()
         est.destroy_node()
         col.destroy_node()

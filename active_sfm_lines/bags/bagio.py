@@ -32,18 +32,18 @@ Every problem with the input bag (not a bag, truncated, corrupt, unknown message
 :class:`BagError`, a :class:`ValueError` with a one-line message meant to be printed as is.
 """
 
-import importlib
 import os
 from pathlib import Path
-import re
 import shutil
 import tempfile
+
+from ..ros import msgtypes
 
 __all__ = [
     'BagError', 'BagTopicError', 'BagExistsError',
     'BagWriter', 'BagReader',
     'STORAGES', 'METADATA_VERSION',
-    'msgtype_of', 'message_class',
+    'message_class',
 ]
 
 #: Storage plugins accepted by :class:`BagWriter`.
@@ -51,10 +51,8 @@ STORAGES = ('mcap', 'sqlite3')
 #: rosbag2 metadata version written (the one ROS 2 Jazzy's rosbag2 writes).
 METADATA_VERSION = 9
 
-_MSGTYPE_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*/msg/[A-Za-z][A-Za-z0-9_]*$')
 
 _TYPESTORE = None
-_CLASS_CACHE = {}
 
 
 class BagError(ValueError):
@@ -88,43 +86,12 @@ def _fq(name):
     return name if name.startswith('/') else '/' + name
 
 
-def _check_msgtype(msgtype):
-    if not isinstance(msgtype, str) or not _MSGTYPE_RE.match(msgtype):
-        raise ValueError(
-            f"invalid message type {msgtype!r}: expected 'package/msg/Name', "
-            "e.g. 'nav_msgs/msg/Odometry'")
-    return msgtype
-
-
-def _is_message(obj):
-    return hasattr(type(obj), '_fields_and_field_types') and hasattr(type(obj), '__slots__')
-
-
-def msgtype_of(msg):
-    """Return the rosbag2 type name (``pkg/msg/Name``) of an rclpy message object."""
-    if not _is_message(msg):
-        raise TypeError(f'not a ROS 2 message object: {type(msg).__name__}')
-    cls = type(msg)
-    parts = cls.__module__.split('.')
-    if len(parts) < 2 or parts[1] != 'msg':
-        raise TypeError(f'cannot determine the ROS type of {cls.__module__}.{cls.__name__}')
-    return f'{parts[0]}/msg/{cls.__name__}'
-
-
 def message_class(msgtype):
     """Return the rclpy message class for ``pkg/msg/Name``; :class:`BagError` if unavailable."""
-    cls = _CLASS_CACHE.get(msgtype)
-    if cls is not None:
-        return cls
     try:
-        _check_msgtype(msgtype)
-        pkg, _, name = msgtype.split('/')
-        cls = getattr(importlib.import_module(f'{pkg}.msg'), name)
-    except (ValueError, ImportError, AttributeError) as exc:
-        raise BagError(f'cannot load message type {msgtype!r} (is its package installed?): '
-                       f'{exc}') from None
-    _CLASS_CACHE[msgtype] = cls
-    return cls
+        return msgtypes.message_class(msgtype)
+    except msgtypes.MessageTypeError as exc:
+        raise BagError(str(exc)) from None
 
 
 def _one_line(exc):
@@ -308,7 +275,7 @@ class BagWriter:
         if self._writer is None:
             raise RuntimeError('BagWriter is not open (use it as a context manager)')
         topic = _fq(name)
-        _check_msgtype(msgtype)
+        msgtypes.check_msgtype(msgtype)
         if topic in self._conns:
             raise ValueError(f'topic {topic} already added (type {self._types[topic]})')
         store = _typestore()
@@ -342,7 +309,7 @@ class BagWriter:
                 raise ValueError(f'topic {name} not added; raw bytes need add_topic() first')
             data = bytes(msg)
         else:
-            msgtype = msgtype_of(msg)
+            msgtype = msgtypes.msgtype_of(msg)
             if name not in self._conns:
                 self.add_topic(name, msgtype)
             elif msgtype != self._types[name]:

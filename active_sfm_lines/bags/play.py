@@ -15,115 +15,10 @@ subscribers); ``/clock`` is published at ``clock_rate`` Hz and before each messa
 import signal
 import time
 
-from .bagio import BagReader, message_class
+from ..ros.nodes.player import BagPlayer
+from .bagio import BagReader
 
-__all__ = ['BagPlayer', 'play']
-
-
-class BagPlayer:
-    """Publish the messages of a bag from a node of ``context`` (rclpy must be initialised).
-
-    :param bag: bag path.
-    :param topics: topic names to play (default: all but ``exclude``).
-    :param exclude: topic names not to play.
-    :param remap: ``{bag_topic: published name}``.
-    :param rate: time scale (2.0 = twice as fast).
-    :param clock: publish /clock; ``clock_rate`` Hz.
-    :param delay: wall seconds to wait after creating the publishers (discovery).
-    """
-
-    def __init__(self, bag, topics=None, exclude=(), remap=None, rate=1.0, clock=True,
-                 clock_rate=100.0, delay=0.0, depth=100, context=None, node_name='bag_player'):
-        """Open the bag and create the node and its publishers."""
-        from rclpy.node import Node
-        from rclpy.qos import QoSProfile
-        if not rate > 0:
-            raise ValueError(f'rate must be > 0, got {rate}')
-        if clock and not clock_rate > 0:
-            raise ValueError(f'clock rate must be > 0, got {clock_rate}')
-        if not delay >= 0:
-            raise ValueError(f'delay must be >= 0, got {delay}')
-        self.rate, self.clock, self.clock_period = float(rate), bool(clock), 1.0 / clock_rate
-        self.delay = float(delay)
-        self.reader = BagReader(bag, remap=remap)
-        try:
-            have = self.reader.topics()
-            if topics is None:
-                ex = {'/' + t.lstrip('/') for t in exclude}
-                names = [n for n in have if '/' + n.lstrip('/') not in ex]
-            else:
-                self.reader.messages(list(topics), raw=True)    # BagTopicError if missing
-                names = list(topics)
-            keyed = {'/' + n.lstrip('/'): n for n in have}
-            self.topics = {}
-            for n in names:
-                msgtype = have[keyed['/' + n.lstrip('/')]]
-                if '|' in msgtype:
-                    raise ValueError(f'topic {n} has several types in the bag ({msgtype})')
-                self.topics[n] = msgtype
-            self.node = Node(node_name, context=context)
-            qos = QoSProfile(depth=int(depth))
-            self.pubs = {n: self.node.create_publisher(message_class(t), n, qos)
-                         for n, t in self.topics.items()}
-            self.pub_clock = None
-            if self.clock:
-                from rosgraph_msgs.msg import Clock
-                self.pub_clock = self.node.create_publisher(Clock, '/clock', QoSProfile(depth=10))
-        except BaseException:
-            self.reader.close()
-            raise
-        self.counts = {n: 0 for n in self.topics}
-        self.lateness = 0.0
-
-    def _publish_clock(self, ns):
-        from builtin_interfaces.msg import Time
-        from rosgraph_msgs.msg import Clock
-        ns = int(ns)
-        self.pub_clock.publish(Clock(clock=Time(sec=ns // 1_000_000_000,
-                                                nanosec=ns % 1_000_000_000)))
-
-    def run(self, stop=None):
-        """Publish everything in real time (scaled); return ``{topic: count}``.
-
-        ``stop``: optional ``threading.Event`` (or anything with ``is_set()``) to end early.
-        """
-        it = self.reader.messages(list(self.topics), raw=True)
-        first = None
-        if self.delay:
-            time.sleep(self.delay)
-        wall0 = None
-        next_clock = None
-        for topic, log_ns, data in it:
-            if stop is not None and stop.is_set():
-                break
-            if first is None:
-                first = log_ns
-                wall0 = time.perf_counter()
-                next_clock = 0.0
-            due = (log_ns - first) * 1e-9 / self.rate          # wall seconds after wall0
-            while True:
-                now = time.perf_counter() - wall0
-                if self.clock and next_clock <= min(now, due):
-                    self._publish_clock(first + next_clock * self.rate * 1e9)
-                    next_clock += self.clock_period
-                    continue
-                if now >= due:
-                    break
-                wake = due if not self.clock else min(due, next_clock)
-                time.sleep(max(wake - now, 0.0))
-                if stop is not None and stop.is_set():
-                    return dict(self.counts)
-            self.lateness = max(self.lateness, now - due)
-            if self.clock:
-                self._publish_clock(log_ns)
-            self.pubs[topic].publish(bytes(data))
-            self.counts[topic] += 1
-        return dict(self.counts)
-
-    def close(self):
-        """Destroy the node and close the bag."""
-        self.node.destroy_node()
-        self.reader.close()
+__all__ = ['play']
 
 
 def _interrupt(signum, frame):
@@ -133,7 +28,9 @@ def _interrupt(signum, frame):
 def play(bag, args=None, **kw):
     """Play ``bag`` in its own rclpy context until done or SIGINT/SIGTERM; return the counts.
 
-    ``kw`` go to :class:`BagPlayer`. Returns ``(counts, wall seconds, interrupted)``.
+    ``remap`` (``{bag topic: name}``) goes to the bag reader, the other ``kw`` to
+    :class:`~active_sfm_lines.ros.nodes.player.BagPlayer`. Returns ``(counts, wall seconds,
+    interrupted)``.
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -141,10 +38,12 @@ def play(bag, args=None, **kw):
     rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     player = None
+    reader = None
     interrupted = False
     t0 = time.perf_counter()
     try:
-        player = BagPlayer(bag, context=ctx, **kw)
+        reader = BagReader(bag, remap=kw.pop('remap', None))
+        player = BagPlayer(reader, context=ctx, **kw)
         try:
             counts = player.run()
         except KeyboardInterrupt:
@@ -154,6 +53,8 @@ def play(bag, args=None, **kw):
         for s, h in old.items():
             signal.signal(s, h)
         if player is not None:
-            player.close()
+            player.destroy_node()
+        if reader is not None:
+            reader.close()
         rclpy.try_shutdown(context=ctx)
     return counts, time.perf_counter() - t0, interrupted
