@@ -14,7 +14,7 @@ import pytest
 from rosbags.rosbag2 import Reader
 import yaml
 
-from active_sfm_lines import cli
+from active_sfm_lines import cli, figures
 from active_sfm_lines.ros import msgs
 from active_sfm_lines.bags import replay as rp
 from active_sfm_lines.bags.bagio import BagReader, BagWriter
@@ -238,7 +238,7 @@ def test_interrupted_replay_leaves_nothing(sim_bag, tmp_path, capsys, monkeypatc
     monkeypatch.undo()
     assert run_cli(['replay', str(sim_bag), '-o', str(out), '--no-figures'], capsys)[0] == 0
     before = (out / 'summary.json').read_text()
-    monkeypatch.setattr(rp, '_figures', boom)
+    monkeypatch.setattr(figures, 'replay_figures', boom)
     assert run_cli(['replay', str(sim_bag), '-o', str(out), '--overwrite'], capsys)[0] == 130
     assert (out / 'summary.json').read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ['o']

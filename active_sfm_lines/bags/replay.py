@@ -41,7 +41,6 @@ from .bagio import BagError, BagExistsError, BagReader, BagWriter
 from ..core.extrinsic import Extrinsic
 from ..core.estimator import Estimator
 from ..ros.estimator_io import handle_normals, handle_odom
-from ..core.geometry import line_error
 from ..ros.paths import config_file
 
 __all__ = ['estimator_params', 'make_estimator', 'default_params_file', 'NodeCore',
@@ -249,17 +248,9 @@ class ReplayResult:
     def _errors(self, i, s):
         if not self.truth:
             return None
-        ti = self.id_map.get(i, i) if self.input == 'images' else i
-        err = np.full(len(s['stamp']), np.nan)
-        for k, t in enumerate(s['stamp'].tolist()):
-            tr = self.truth.get(t)
-            if tr is None:
-                continue
-            pos = np.flatnonzero(tr[0] == ti)
-            if len(pos):
-                p = pos[0]
-                err[k] = float(line_error(tr[1][p], tr[2][p], tr[3][p],
-                                          s['d'][k], s['l'][k], s['h'][k]))
+        id_map = self.id_map if self.input == 'images' else None
+        err = np.array([metrics.truth_errors(self.truth, t, [i], [d], [l], [h], id_map)[0]
+                        for t, d, l, h in zip(s['stamp'].tolist(), s['d'], s['l'], s['h'])])
         return err if np.isfinite(err).any() else None
 
 
@@ -271,15 +262,7 @@ def _match_truth(res):
             continue
         for j, i in enumerate(r['ids'].tolist()):
             first.setdefault(int(i), (t, r['h'][j]))
-    used = set()
-    for i, (t, h) in sorted(first.items()):
-        tids, _, _, th = res.truth[t]
-        score = np.abs(th @ h)
-        for k in np.argsort(-score):
-            if int(tids[k]) not in used and score[k] > 0.99:
-                res.id_map[i] = int(tids[k])
-                used.add(int(tids[k]))
-                break
+    res.id_map.update(metrics.assign_ids(first, res.truth))
 
 
 def _remap_arg(remap):
@@ -491,74 +474,6 @@ def _write_csv(path, s):
                           int(s['converged'][k]), int(s['reset'][k]), int(s['failed'][k]), e])
 
 
-def _figures(res, series, out_dir):
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    def save(fig, name):
-        fig.tight_layout()
-        path = os.path.join(out_dir, name)
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        return name
-
-    names = []
-    t0 = res.t_ref()
-    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    for i, s in sorted(series.items()):
-        axes[0].plot(s['t'], s['l'], label=f'line {i} estimate')
-        for c in range(3):
-            axes[1].plot(s['t'], s['chi'][:, c], f'C{c}', lw=0.8,
-                         ls=('-', '--', ':', '-.')[i % 4])
-    if res.truth:
-        st = np.array(sorted(res.truth))
-        for i in sorted(series):
-            ti = res.id_map.get(i, i) if res.input == 'images' else i
-            lt = [res.truth[t][2][res.truth[t][0] == ti] for t in st]
-            ok = np.array([len(x) > 0 for x in lt])
-            if ok.any():
-                axes[0].plot(st[ok] - t0, [x[0] for x, o in zip(lt, ok) if o], 'k:', lw=0.8)
-    axes[0].set_ylabel('depth l (m)')
-    axes[0].set_title('estimated states (dotted black: ground truth)')
-    axes[0].legend(fontsize=7)
-    axes[1].set_ylabel('chi = d / l (x y z)')
-    axes[1].set_xlabel('t (s)')
-    names.append(save(fig, 'states.png'))
-
-    if any(s['error'] is not None for s in series.values()):
-        fig, ax = plt.subplots(figsize=(7, 4))
-        for i, s in sorted(series.items()):
-            if s['error'] is not None:
-                ax.semilogy(s['t'], np.maximum(s['error'], 1e-6), label=f'line {i}')
-        ax.axhline(metrics.CONVERGENCE_THRESHOLD, color='k', lw=0.5, ls=':')
-        ax.set_xlabel('t (s)')
-        ax.set_title('estimation error ||L - L_est|| (vs ground_truth/lines)')
-        ax.legend()
-        names.append(save(fig, 'errors.png'))
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i, s in sorted(series.items()):
-        ax.plot(s['t'], s['sigma2'][:, 0], f'C{i % 10}', label=f'line {i} sigma_1^2')
-        ax.plot(s['t'], s['sigma2'][:, 1], f'C{i % 10}', ls='--', label=f'line {i} sigma_2^2')
-    ax.set_xlabel('t (s)')
-    ax.set_title('eigenvalues of Omega Omega^T')
-    ax.legend(fontsize=7, ncol=2)
-    names.append(save(fig, 'eigenvalues.png'))
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    if res.odom:
-        od = np.array(res.odom)
-        for j, (c, lab) in enumerate(((1, 'vx'), (2, 'vy'), (6, 'wz'))):
-            ax.plot(od[:, 0] - t0, od[:, c], f'C{j}', lw=0.8, label=f'{lab} (odom)')
-    ax.set_xlabel('t (s)')
-    ax.set_ylabel('m/s, rad/s')
-    ax.set_title('base velocity from odometry (base_link)')
-    ax.legend(fontsize=7)
-    names.append(save(fig, 'velocities.png'))
-    return names
-
-
 def summarize(res, series):
     """Return the summary dict (``--json``: ``lines`` as in the Core issue, plus more)."""
     lines = []
@@ -650,7 +565,8 @@ def replay(bag, output, params_file=None, overwrite=False, remap=None, topics=No
             _write_csv(tmp / f'line_{i}.csv', s)
             files.append(f'line_{i}.csv')
         if figures:
-            files += _figures(res, series, str(tmp))
+            from ..figures import replay_figures
+            files += replay_figures(res, series, str(tmp))
         summary['files'] = files + ['summary.md', 'summary.json']
         table = format_table(summary)
         (tmp / 'summary.md').write_text(table + '\n')

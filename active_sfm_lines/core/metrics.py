@@ -4,12 +4,18 @@
   (:func:`geometry.line_error`).
 * convergence time: the first time after which the error stays below ``threshold`` (0.01);
   ``None`` if the error is not below it at the end.
+* matching estimates with ground truth (:func:`truth_errors`, :func:`assign_ids`): the one
+  rule the demo and the replay share. Ground truth and estimates are both
+  ``{stamp: (ids, d, l, h)}``; an estimate is compared with the true line of the same id
+  (through ``id_map`` when the ids come from the image tracker) at the same stamp.
 """
 
 import json
 import os
 
 import numpy as np
+
+from .geometry import line_error
 
 CONVERGENCE_THRESHOLD = 0.01
 
@@ -24,6 +30,45 @@ def convergence_time(t, err, threshold=CONVERGENCE_THRESHOLD):
     out = np.full(err.shape[1:], np.nan)
     ok = last < len(t) - 1
     out[ok] = t[last[ok] + 1]
+    return out
+
+
+def truth_errors(truth, stamp, ids, d, l, h, id_map=None):  # noqa: E741
+    """Error of each estimated line (rows of ids, d, l, h) against the ground truth.
+
+    ``truth``: ``{stamp: (ids, d, l, h)}``; the estimate of id ``i`` is compared with the true
+    line of id ``id_map.get(i, i)`` at the same ``stamp``. Returns an array of len(ids), NaN
+    where that stamp or that id has no ground truth.
+    """
+    err = np.full(len(ids), np.nan)
+    tr = truth.get(stamp)
+    if tr is None:
+        return err
+    pos = {int(i): k for k, i in enumerate(np.asarray(tr[0]).tolist())}
+    id_map = id_map or {}
+    for j, i in enumerate(np.asarray(ids).tolist()):
+        k = pos.get(id_map.get(int(i), int(i)))
+        if k is not None:
+            err[j] = float(line_error(tr[1][k], tr[2][k], tr[3][k], d[j], l[j], h[j]))
+    return err
+
+
+def assign_ids(first_normals, truth, min_cos=0.99):
+    """Give each tracker id the ground-truth id whose normal h is the closest at first sight.
+
+    ``first_normals``: ``{tracker id: (stamp, h)}``, the id's first estimate; ``truth`` as in
+    :func:`truth_errors`. Ids are assigned in increasing order, each truth id at most once and
+    only where ``|h_true . h| > min_cos``. Returns ``{tracker id: truth id}``.
+    """
+    out, used = {}, set()
+    for i, (stamp, h) in sorted(first_normals.items()):
+        tids, _, _, th = truth[stamp]
+        score = np.abs(np.asarray(th) @ np.asarray(h))
+        for k in np.argsort(-score):
+            if int(tids[k]) not in used and score[k] > min_cos:
+                out[i] = int(tids[k])
+                used.add(int(tids[k]))
+                break
     return out
 
 

@@ -30,7 +30,7 @@ from .nodes.estimator import EstimatorNode
 from .nodes.line_tracker import LineTrackerNode
 from .nodes.sim_base import SimBaseNode
 from . import msgs
-from ..core.geometry import line_error
+from ..core import metrics
 from .paths import config_file
 
 
@@ -51,13 +51,10 @@ class Record:
         t0 = min(self.truth) if self.truth else 0.0
         out = {}
         for s in stamps:
-            ti, td, tl, th = self.truth[s]
-            ei, ed, el, eh = self.est[s]
-            pos = {int(i): j for j, i in enumerate(ti.tolist())}
-            for j, i in enumerate(ei.tolist()):
-                if int(i) in pos:
-                    k = pos[int(i)]
-                    e = float(line_error(td[k], tl[k], th[k], ed[j], el[j], eh[j]))
+            ids = self.est[s][0]
+            errs = metrics.truth_errors(self.truth, s, *self.est[s])
+            for i, e in zip(ids.tolist(), errs.tolist()):
+                if np.isfinite(e):
                     out.setdefault(int(i), ([], []))
                     out[int(i)][0].append(s - t0)
                     out[int(i)][1].append(e)
