@@ -16,7 +16,7 @@ import yaml
 
 from active_sfm_lines import cli, figures
 from active_sfm_lines.ros import msgs
-from active_sfm_lines.bags import replay as rp
+from active_sfm_lines.bags import outputs, replay as rp
 from active_sfm_lines.bags.bagio import BagReader, BagWriter
 from active_sfm_lines.bags.record import record_sim
 
@@ -230,7 +230,7 @@ def test_interrupted_replay_leaves_nothing(sim_bag, tmp_path, capsys, monkeypatc
 
     def boom(*a, **k):
         raise KeyboardInterrupt
-    monkeypatch.setattr(rp, '_write_csv', boom)
+    monkeypatch.setattr(outputs, '_write_csv', boom)
     rc, _, err = run_cli(['replay', str(sim_bag), '-o', str(out)], capsys)
     assert rc == 130 and 'interrupted' in err
     assert list(tmp_path.iterdir()) == []
