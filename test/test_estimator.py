@@ -10,6 +10,10 @@ from active_sfm_lines.core.geometry import line_error
 from active_sfm_lines.core.observer import LineObserver
 from active_sfm_lines.sim.world import SimWorld
 
+#: the observer settings these tests were written for: a constant gain and 5 ms RK4 sub-steps
+#: (the core's defaults are the estimator node's tuned gain schedule, 300 -> 5, 34 ms)
+CONSTANT = dict(alpha_final=0.0, alpha_info=0.5, max_substep=0.005)
+
 
 def test_initial_chi_orthogonal_with_depth():
     h = np.array([[1.0, 0, 0], [0, 0.6, 0.8], [0.6, 0, 0.8]])
@@ -58,7 +62,7 @@ def _feed(est, world, t_end, odom_dt=0.02, normals_dt=1 / 30, cmd=(0.3, 0.1, 0.2
 
 def test_converges_on_passive_motion_without_noise():
     w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0, lag=0.0)
-    e = Estimator(alpha=2000.0)
+    e = Estimator(alpha=2000.0, **CONSTANT)
     r = _feed(e, w, 4.0)
     ids, d, l, h = w.true_lines()
     assert np.array_equal(r['ids'], ids)
@@ -71,8 +75,8 @@ def test_interpolation_beats_holding():
     """Interpolating twist and h inside each interval vs holding the latest odometry sample."""
     w = SimWorld(n_lines=1, odom_noise=0.0, normal_noise=0.0, lag=0.3)
     ext = w.extrinsic
-    e = Estimator(alpha=2000.0)
-    e_knots = Estimator(alpha=2000.0, odom_knots=True)   # every odometry sample a knot
+    e = Estimator(alpha=2000.0, **CONSTANT)
+    e_knots = Estimator(alpha=2000.0, odom_knots=True, **CONSTANT)   # every odometry sample a knot
     held = LineObserver(2000.0)
     ev = sorted([(k / 50, 0) for k in range(201)] + [(k / 30, 1) for k in range(121)])
     last_odom = prev = None
@@ -106,7 +110,7 @@ def test_interpolation_beats_holding():
 
 def test_new_id_drop_timeout_and_gap_reset():
     w = SimWorld(n_lines=2, odom_noise=0.0, normal_noise=0.0)
-    e = Estimator(alpha=100.0, id_timeout=0.5, max_gap=0.2, initial_depth=2.0)
+    e = Estimator(alpha=100.0, id_timeout=0.5, max_gap=0.2, initial_depth=2.0, **CONSTANT)
     for k in range(11):
         e.add_odom(k * 0.02, [0, 0.2, 0], [0, 0, 0])
     ids, h = w.normals()
@@ -134,7 +138,7 @@ def test_new_id_drop_timeout_and_gap_reset():
 
 
 def test_rejects_bad_input_without_changing_state():
-    e = Estimator()
+    e = Estimator(alpha=2000.0, **CONSTANT)
     e.add_odom(0.0, [0, 0, 0], [0, 0, 0])
     h = np.array([[0.0, 0.6, 0.8]])
     e.add_normals(0.0, [1], h)
@@ -158,10 +162,10 @@ def test_rejects_bad_input_without_changing_state():
 
 
 def test_gain_schedule_follows_excitation():
-    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5)
+    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5, max_substep=0.005)
     assert e.gain(0.0) == pytest.approx(100.0)
     assert e.gain(0.5) == pytest.approx(5 + 95 / np.e)
-    assert Estimator(alpha=100.0).gain(50.0) == 100.0
+    assert Estimator(alpha=100.0, alpha_final=0.0).gain(50.0) == 100.0
     w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0)
     r = _feed(e, w, 2.0)
     # each line received int (nu^T h)^2 dt of excitation: the gains differ and decrease
@@ -186,7 +190,7 @@ def test_message_order_differs_from_bank_order():
     for flip in (False, True):
         w = SimWorld(n_lines=2, odom_noise=0.0, normal_noise=0.0, lag=0.0)
         w.set_command([0.1, 0.2, 0.05])
-        e = Estimator(alpha=2000.0)
+        e = Estimator(alpha=2000.0, **CONSTANT)
         out = None
         for i in range(1, 151):
             t = i * 0.02

@@ -206,11 +206,15 @@ class ConvergenceMonitor:
 class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
-    def __init__(self, extrinsic=None, alpha=2000.0, max_substep=0.005, hysteresis=0.1,
+    def __init__(self, extrinsic=None, alpha=300.0, max_substep=0.034, hysteresis=0.1,
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
-                 alpha_final=0.0, alpha_info=0.5, gain_bucket=np.inf, odom_knots=False):
-        """Create an empty estimator; see the module docstring for the parameters."""
+                 alpha_final=5.0, alpha_info=0.3, gain_bucket=np.inf, odom_knots=False):
+        """Create an empty estimator; see the module docstring for the parameters.
+
+        The defaults are the estimator node's tuned ones: :mod:`active_sfm_lines.params`
+        reads them from this signature (the paper's simulation gains are in SimConfig).
+        """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.obs = LineObserver(alpha, max_substep, hysteresis)
         self.alpha0 = self.obs.alpha

@@ -34,11 +34,15 @@ STATES = ('waiting', 'starting', 'active', 'converged', 'done')
 class Controller:
     """Eigenvalue regulation on an omnidirectional base with limits and timeouts."""
 
-    def __init__(self, extrinsic=None, k1=1.0, k2=1.0, sigma_des=(0.1, 0.2),
+    def __init__(self, extrinsic=None, k1=1.0, k2=1.0, sigma_des=(0.3, 0.6),
                  variant='bounded', speed_max=0.5, accel_max=1.0, wz_max=0.5,
                  wz_accel_max=2.0, start_speed=0.2, input_timeout=0.25, max_duration=60.0,
                  stop_on_convergence=False, convergence_rate=0.05):
-        """Create the controller; parameters as in the module docstring."""
+        """Create the controller; parameters as in the module docstring.
+
+        The defaults are the controller node's tuned ones: :mod:`active_sfm_lines.params`
+        reads them from this signature (the paper's simulation gains are in SimConfig).
+        """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.law = ActiveLaw(Planar(self.extrinsic), k1, k2, sigma_des, variant,
                              nu_max=speed_max, nu_dot_max=accel_max)
