@@ -3,7 +3,7 @@
 Run: python bench/bench_estimator.py   (prints Markdown tables; takes about half a minute)
 
 * core latency: :meth:`Estimator.add_normals` for 3 lines, 30 Hz normals, 50 Hz odometry,
-  a moving base (the closed-loop parameters of config/estimator.yaml);
+  a moving base (the estimator node's defaults = config/estimator.yaml);
 * node callback: the estimator node's normals callback called directly (conversions, core,
   message building, publish), without transport;
 * DDS latency: the estimator node as its own process (console script), the benchmark
@@ -23,11 +23,14 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
+from active_sfm_lines import params as schema  # noqa: E402
 from active_sfm_lines.ros import msgs  # noqa: E402
 from active_sfm_lines.core.estimator import Estimator  # noqa: E402
 from active_sfm_lines.sim.world import SimWorld  # noqa: E402
 
-PARAMS = dict(alpha=300.0, alpha_final=5.0, alpha_info=0.3, max_substep=0.034)
+#: the estimator node's tuned gains (its declared defaults)
+PARAMS = {k: schema.get('estimator', k).default
+          for k in ('alpha', 'alpha_final', 'alpha_info', 'max_substep')}
 
 
 def core_latency(n=600, n_lines=3, rate=30.0, odom_rate=50.0):

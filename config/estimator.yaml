@@ -1,20 +1,44 @@
+# Parameters of the estimator node: its declared defaults, with a description, range and
+# read-only flag per parameter. The node started without this file behaves exactly the same;
+# a file of your own needs only the keys it changes (give several with --params-file, later
+# ones win, then -p NAME:=VALUE). Generated from active_sfm_lines/params/schema.py by
+# `python -m active_sfm_lines.params --write-config config/`; edit the schema, not this file.
 estimator:
   ros__parameters:
-    # observer gain of eq. (obs_z) at the start of a line; with the schedule below it decays
-    # to alpha_final as the line gets excited (exp(-int sigma_1^2 dt / alpha_info)): a fast
-    # transient, then a long average of the odometry noise (see docs/nodes.md)
+    # observer gain alpha of eq. (obs_z) at the start of a line [0.001 .. 1e6]
+    # with the schedule below it decays to alpha_final as the line gets excited (exp(-int
+    # sigma_1^2 dt / alpha_info)): a fast transient, then a long average of the odometry
+    # noise (see docs/nodes.md)
     alpha: 300.0
+    # gain schedule: alpha of a line decays to this value (0 = constant alpha) [0 .. 1e6]
     alpha_final: 5.0
+    # gain schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e [1e-6 ..
+    # 1e6]
     alpha_info: 0.3
+    # depth (m) of the initial guess chi_hat of a new line [0.05 .. 100]
     initial_depth: 1.0
+    # drop a line id unseen for this long (s, stamp time) [0.01 .. 60]
     id_timeout: 1.0
+    # longest measurement interval (s) integrated; longer gaps (normals or odometry) restart
+    # the interval [0.001 .. 10]
     max_gap: 0.5
+    # hold the newest odometry twist this long (s) past its stamp [0 .. 1]
     odom_hold: 0.05
+    # longest RK4 sub-step (s) [0.0001 .. 0.1, read-only]
     max_substep: 0.034
+    # low-pass time constant (s) on odometry twists, 0 = off [0 .. 5, read-only]
     odom_smoothing: 0.0
+    # required frame_id of lines/normals (empty: any) [read-only]
     camera_frame: camera_optical_frame
+    # required child_frame_id of odom (empty: any) [read-only]
     base_frame: base_link
+    # half length (m) of the line segments drawn in lines/markers [0.01 .. 100]
     marker_half_length: 1.0
+    # publish lines/markers and active_sfm/status at most once per this stamp interval (s); 0
+    # = with every estimate [0 .. 10]
     aux_period: 0.1
+    # camera optical frame origin in base_link (m), x y z [3 values, read-only]
     camera_xyz: [0.0, 0.0, 0.3]
+    # camera optical frame orientation in base_link, roll pitch yaw (rad, fixed axes as in
+    # URDF); the default looks along +x (z forward, x right, y down) [3 values, read-only]
     camera_rpy: [-1.5707963267948966, 0.0, -1.5707963267948966]

@@ -243,8 +243,7 @@ def test_replay_builds_the_estimator_the_node_builds():
         node = EstimatorNode(context=ctx)
         from active_sfm_lines import params as schema
         names = {n for n in node._parameters if n not in
-                 ('use_sim_time', 'start_type_description_service', 'marker_half_length',
-                  'aux_period')}
+                 ('use_sim_time', 'start_type_description_service')}
         assert names == {q.name for q in schema.ESTIMATOR}
         p = rp.estimator_params()
         for d in node.describe_parameters(sorted(names)):

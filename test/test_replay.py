@@ -124,8 +124,8 @@ def test_params_file_is_used(sim_bag, tmp_path, capsys):
                    'estimator:\n  ros__parameters:\n    alpha: 50.0\n    alpha_final: 0.0\n')
     p = rp.estimator_params(str(yml))
     assert p['alpha'] == 50.0 and p['initial_depth'] == 3.0 and p['alpha_final'] == 0.0
-    assert p['max_substep'] == 0.005          # node default: the file does not set it
-    assert rp.estimator_params()['alpha'] == 300.0          # config/estimator.yaml
+    assert p['max_substep'] == 0.034          # node default: the file does not set it
+    assert rp.estimator_params()['alpha'] == 300.0          # node default = config/estimator.yaml
     out = tmp_path / 'o'
     assert run_cli(['replay', str(sim_bag), '-o', str(out), '--no-figures', '--params-file',
                     str(yml)], capsys)[0] == 0
@@ -299,6 +299,6 @@ def test_estimator_params_match_the_node_declarations():
         assert schema.ranges(schema.ESTIMATOR)[k] == (lo, hi), k
     with pytest.raises(ValueError, match='alpha = 0 outside its range'):
         rp.estimator_params('', {'alpha': 0.0})
-    assert p['alpha'] == 2000.0 and p['camera_frame'] == 'camera_optical_frame'
+    assert p['alpha'] == 300.0 and p['camera_frame'] == 'camera_optical_frame'
     assert Path(rp.default_params_file()).name == 'estimator.yaml'
     assert os.path.exists(rp.default_params_file())

@@ -1,16 +1,20 @@
 """Helpers shared by the nodes: parameter declaration, extrinsic parameters, QoS, main()."""
 
 import signal
+import sys
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ... import params as schema
 from ...core.extrinsic import Extrinsic
+from ...params.generate import constraint
 
 #: Subscriptions to measurements: best effort, so they match reliable and best-effort
 #: publishers alike (sensor-data QoS).
@@ -21,50 +25,109 @@ NORMALS_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.BEST_EFFORT,
 #: Publications: reliable, depth 10.
 OUT_QOS = QoSProfile(depth=10)
 
-_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
-          bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+_TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'integer': ParameterType.PARAMETER_INTEGER,
+          'double': ParameterType.PARAMETER_DOUBLE, 'string': ParameterType.PARAMETER_STRING,
+          'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
 
 
-def declare(node, name, default, description, lo=None, hi=None, read_only=False,
-            array=False):
-    """Declare a parameter with a description and (for numbers) a range; return its value."""
-    d = ParameterDescriptor(description=description, read_only=read_only)
-    if array:
-        d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-    else:
-        d.type = _TYPES[type(default)]
-    if lo is not None:
-        if isinstance(default, int) and not isinstance(default, bool):
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+def descriptor(p):
+    """Build the ParameterDescriptor of a :class:`params.Param` (type, description, range...).
+
+    Choices and array lengths, which a descriptor cannot enforce, are stated in
+    ``additional_constraints`` (``ros2 param describe`` shows them) and checked by
+    :func:`params.check_value`.
+    """
+    d = ParameterDescriptor(description=p.description, read_only=p.read_only,
+                            type=_TYPES[p.kind])
+    if p.lo is not None:
+        if p.kind == 'integer':
+            d.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=0)]
         else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
-                                                         to_value=float(hi), step=0.0)]
-    return node.declare_parameter(name, default, d).value
+            d.floating_point_range = [FloatingPointRange(from_value=float(p.lo),
+                                                         to_value=float(p.hi), step=0.0)]
+    if p.lo is None and constraint(p):
+        d.additional_constraints = constraint(p)
+    return d
 
 
-def declare_schema(node, params):
-    """Declare every :class:`params.Param` of ``params``; return {name: value}."""
-    out = {}
-    for p in params:
-        if p.array and p.default is None:
-            # declared by type, without a default: an empty list default would be a byte array
-            d = ParameterDescriptor(description=p.description, read_only=p.read_only,
-                                    type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-            v = node.declare_parameter(p.name, rclpy.Parameter.Type.DOUBLE_ARRAY, d).value
-            out[p.name] = None if v is None else list(v)
-        else:
-            out[p.name] = declare(node, p.name, p.default, p.description, p.lo, p.hi,
-                                  p.read_only, p.array)
+def parameter_overrides(node):
+    """{name: rclpy Parameter} the node was started with: params files, -p, constructor.
+
+    rclpy merges them in ``Node.__init__`` (files in order, then ``-p``, then the
+    ``parameter_overrides`` argument) and keeps them, declared or not, in the node's
+    ``_parameter_overrides``; Jazzy has no public accessor for them.
+    """
+    return dict(getattr(node, '_parameter_overrides', None) or {})
+
+
+def _declare(node, p, value):
+    d = descriptor(p)
+    if p.kind == 'double_array' and not value:
+        # rclpy infers a byte array from [] (and declaring by type leaves it unset, which
+        # empties every GetParameters answer that names it): declare by type, writable, set
+        # a typed empty double array, then apply the final (read-only) descriptor
+        d.read_only = False
+        node.declare_parameter(p.name, Parameter.Type.DOUBLE_ARRAY, d, ignore_override=True)
+        r = node.set_parameters([Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [])])[0]
+        if not r.successful:
+            raise ValueError(f'parameter {p.name}: {r.reason}')
+        if p.read_only:
+            node.set_descriptor(p.name, descriptor(p))
+        return []
+    v = node.declare_parameter(p.name, value, d, ignore_override=True).value
+    return [float(x) for x in v] if p.kind == 'double_array' else v
+
+
+def _ints_as_doubles(node, params):
+    """Pre-set callback: an integer for a double parameter (``ros2 param set ... 500``)."""
+    out = []
+    for prm in params:
+        if node.has_parameter(prm.name):
+            t = node.describe_parameter(prm.name).type
+            if (t == ParameterType.PARAMETER_DOUBLE
+                    and prm.type_ == Parameter.Type.INTEGER):
+                prm = Parameter(prm.name, Parameter.Type.DOUBLE, float(prm.value))
+            elif (t == ParameterType.PARAMETER_DOUBLE_ARRAY
+                  and prm.type_ == Parameter.Type.INTEGER_ARRAY):
+                prm = Parameter(prm.name, Parameter.Type.DOUBLE_ARRAY,
+                                [float(x) for x in prm.value])
+        out.append(prm)
     return out
 
 
-def declare_extrinsic(node):
-    """Declare the shared extrinsic parameters camera_xyz, camera_rpy; return an Extrinsic."""
-    v = declare_schema(node, schema.EXTRINSIC)
-    xyz, rpy = v['camera_xyz'], v['camera_rpy']
-    if len(xyz) != 3 or len(rpy) != 3:
-        raise ValueError('camera_xyz and camera_rpy must have 3 values each')
-    return Extrinsic.from_rpy(list(xyz), list(rpy))
+def unknown_parameters(node):
+    """Names the node was given (files, -p, constructor) that it does not declare."""
+    return sorted(n for n in parameter_overrides(node)
+                  if not node.has_parameter(n) and not n.startswith('qos_overrides.'))
+
+
+def declare_node(node, name):
+    """Declare the whole schema of node ``name`` (:data:`params.NODES`); return {name: value}.
+
+    Each value is the schema default, or the override the node was started with, checked by
+    :func:`params.check_value` first: an integer for a double is taken as that double,
+    anything else of the wrong type or out of range raises a one-line ValueError (no rclpy
+    traceback). Every parameter has a value (an empty double array for ``endpoints``), so
+    GetParameters over all names answers. Names given but not declared are logged as a
+    warning with the closest declared name, and kept in ``node.unknown_parameters``.
+    """
+    given = parameter_overrides(node)
+    out = {}
+    for p in schema.schema_of(name):
+        v = p.default
+        if p.name in given:
+            v = schema.check_value(p, given[p.name].value, name)
+        out[p.name] = _declare(node, p, v)
+    node.add_pre_set_parameters_callback(lambda params: _ints_as_doubles(node, params))
+    node.unknown_parameters = unknown_parameters(node)
+    for n in node.unknown_parameters:
+        node.get_logger().warn(schema.unknown_message(name, n, ' (not declared, ignored)'))
+    return out
+
+
+def extrinsic(values):
+    """Return the Extrinsic of declared ``camera_xyz``, ``camera_rpy`` values."""
+    return Extrinsic.from_rpy(list(values['camera_xyz']), list(values['camera_rpy']))
 
 
 def warn_dropped(node, what, exc):
@@ -93,19 +156,35 @@ def _interrupt(signum, frame):
     _STOP.append(signum)
 
 
+def _one_line(exc):
+    return ' '.join(str(exc).split()) or type(exc).__name__
+
+
 def run(node_class, args=None):
     """Run a node like ros2/demos demo_nodes_py: init, spin, clean shutdown on SIGINT/SIGTERM.
 
     rclpy's own signal handlers would shut the context down before the node can publish its
     last message (the controller's zero command), so SIGINT and SIGTERM only set a flag that
     ends the spin loop; the node's ``on_shutdown`` runs, then the context is shut down.
+
+    A node that cannot start (a parameter of the wrong type or out of range, an unreadable
+    params file) prints one line naming the problem and returns exit status 2, no traceback.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    name = getattr(node_class, 'NODE_NAME', node_class.__name__)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:          # rcl's argument / params file errors (RCLError)
+        print(f'{name}: cannot start: {_one_line(exc)}', file=sys.stderr)
+        return 2
     node = None
     try:
-        node = node_class()
+        try:
+            node = node_class()
+        except (ValueError, ParameterException) as exc:
+            print(f'{name}: cannot start: {_one_line(exc)}', file=sys.stderr)
+            return 2
+        signal.signal(signal.SIGINT, _interrupt)
+        signal.signal(signal.SIGTERM, _interrupt)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         # wake up regularly: a Python signal handler only runs between bytecodes, and a node
@@ -120,3 +199,4 @@ def run(node_class, args=None):
                 node.on_shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0

@@ -15,60 +15,28 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
-from .common import (declare, declare_extrinsic, OUT_QOS, result, run, SENSOR_QOS,
-                     warn_dropped)
+from .common import declare_node, extrinsic, OUT_QOS, result, run, SENSOR_QOS, warn_dropped
 from .. import msgs
+from ... import params as schema
 from ...core.supervisor import Controller
 
-RANGES = {'k1': (1e-6, 1e3), 'k2': (1e-6, 1e3), 'speed_max': (1e-3, 5.0),
-          'accel_max': (1e-3, 20.0), 'wz_max': (1e-3, 5.0), 'wz_accel_max': (1e-3, 50.0),
-          'start_speed': (1e-3, 5.0), 'input_timeout': (1e-3, 10.0),
-          'max_duration': (0.1, 1e6)}
-DESCRIPTIONS = {
-    'k1': 'eigenvalue regulation gain k1 of eq. (control_law)',
-    'k2': 'null-space gain k2 of eq. (control_law)',
-    'speed_max': 'bound on the base speed |(vx, vy)| (m/s)',
-    'accel_max': 'bound on the base acceleration |d(vx, vy)/dt| (m/s^2)',
-    'wz_max': 'bound on |wz| (rad/s)',
-    'wz_accel_max': 'bound on |d wz/dt| (rad/s^2)',
-    'start_speed': 'speed (m/s) reached along the most informative direction before the law '
-                   'takes over (the law is singular at rest)',
-    'input_timeout': 'inputs older than this (s) are stale: zero command',
-    'max_duration': 'zero command after this long (s) since the motion started',
-}
-DEFAULTS = {'k1': 1.0, 'k2': 1.0, 'speed_max': 0.5, 'accel_max': 1.0, 'wz_max': 0.5,
-            'wz_accel_max': 2.0, 'start_speed': 0.2, 'input_timeout': 0.25,
-            'max_duration': 60.0}
+#: parameters of the core that can be changed at run time
+RUNTIME = tuple(p.name for p in schema.CONTROLLER_CORE if not p.read_only)
 
 
 class ControllerNode(Node):
 
+    NODE_NAME = 'controller'
+
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
-        super().__init__('controller', **kwargs)
-        ext = declare_extrinsic(self)
-        kw = {k: declare(self, k, DEFAULTS[k], DESCRIPTIONS[k], *RANGES[k]) for k in RANGES}
-        kw['sigma_des'] = declare(self, 'sigma_des', [0.1, 0.2],
-                                  'target eigenvalues [sigma_1^2, sigma_2^2] of Omega Omega^T '
-                                  '(positive, ascending)', array=True)
-        kw['variant'] = declare(self, 'variant', 'bounded',
-                                "law variant: 'bounded' (damped null space) or 'paper'")
-        kw['stop_on_convergence'] = declare(
-            self, 'stop_on_convergence', False,
-            'publish zero once every line estimate is steady (see docs/nodes.md)')
-        rate = declare(self, 'control_rate', 50.0, 'control frequency (Hz)', 1.0, 1000.0,
-                       read_only=True)
-        self.stamped = declare(self, 'stamped', False,
-                               'publish cmd_vel as TwistStamped instead of Twist',
-                               read_only=True)
-        self.base_frame = declare(self, 'base_frame', 'base_link',
-                                  'frame_id of a stamped cmd_vel and required child_frame_id '
-                                  'of odom (empty: any)', read_only=True)
-        self.camera_frame = declare(self, 'camera_frame', 'camera_optical_frame',
-                                    'required frame_id of normals and estimates (empty: any)',
-                                    read_only=True)
-        kw['sigma_des'] = list(kw['sigma_des'])
-        self.core = Controller(ext, **kw)
+        super().__init__(self.NODE_NAME, **kwargs)
+        v = declare_node(self, self.NODE_NAME)
+        rate = v['control_rate']
+        self.stamped, self.base_frame = v['stamped'], v['base_frame']
+        self.camera_frame = v['camera_frame']
+        self.core = Controller(extrinsic(v),
+                               **{p.name: v[p.name] for p in schema.CONTROLLER_CORE})
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_cmd = self.create_publisher(TwistStamped if self.stamped else Twist,
                                              'cmd_vel', OUT_QOS)
@@ -87,12 +55,12 @@ class ControllerNode(Node):
     def _on_set(self, params):
         kw = {}
         for prm in params:
-            if prm.name in RANGES:
-                kw[prm.name] = float(prm.value)
-            elif prm.name == 'sigma_des':
-                kw['sigma_des'] = list(prm.value)
-            elif prm.name in ('variant', 'stop_on_convergence'):
-                kw[prm.name] = prm.value
+            if prm.name in RUNTIME:
+                try:
+                    kw[prm.name] = schema.check_value(schema.get('controller', prm.name),
+                                                      prm.value, 'controller')
+                except ValueError as exc:
+                    return result(False, str(exc))
         try:
             self.core.set_params(**kw)
         except ValueError as exc:
@@ -170,7 +138,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    run(ControllerNode, args)
+    return run(ControllerNode, args)
 
 
 if __name__ == '__main__':

@@ -13,31 +13,29 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from .common import (declare_extrinsic, declare_schema, NORMALS_QOS, OUT_QOS, result, run,
-                     SENSOR_QOS, warn_dropped)
+from .common import (declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result, run, SENSOR_QOS,
+                     warn_dropped)
 from .. import msgs
 from ... import params as schema
 from ...core.estimator import Estimator
 from ..estimator_io import handle_normals, handle_odom
 
-#: parameters that can be changed at run time, with their ranges
+#: parameters of the core that can be changed at run time, with their ranges
 RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}
 
 
 class EstimatorNode(Node):
 
+    NODE_NAME = 'estimator'
+
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
-        super().__init__('estimator', **kwargs)
-        ext = declare_extrinsic(self)
-        v = declare_schema(self, [p for p in schema.ESTIMATOR if p not in schema.EXTRINSIC])
-        v.update(declare_schema(self, schema.ESTIMATOR_NODE))
+        super().__init__(self.NODE_NAME, **kwargs)
+        v = declare_node(self, self.NODE_NAME)
         self.camera_frame, self.base_frame = v['camera_frame'], v['base_frame']
         self.half_length, self.aux_period = v['marker_half_length'], v['aux_period']
-        p = {q.name: v[q.name] for q in schema.ESTIMATOR_CORE}
-        max_substep, smoothing = p.pop('max_substep'), p.pop('odom_smoothing')
         self.t_aux = None
-        self.core = Estimator(ext, max_substep=max_substep, odom_smoothing=smoothing, **p)
+        self.core = Estimator(extrinsic(v), **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_est = self.create_publisher(PointCloud2, 'lines/estimates', OUT_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'lines/markers', OUT_QOS)
@@ -117,7 +115,7 @@ class EstimatorNode(Node):
 
 
 def main(args=None):
-    run(EstimatorNode, args)
+    return run(EstimatorNode, args)
 
 
 if __name__ == '__main__':

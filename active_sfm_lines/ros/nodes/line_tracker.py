@@ -8,8 +8,8 @@ image (sites, segment, id) on ``lines/debug_image``.
 
 The tracker (:class:`active_sfm_lines.tracker.LineTracker`) starts on the first image that
 has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
-is set (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them (id i
-= i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
+is not empty (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them
+(id i = i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
 tracker starts again with new ids (ids are never reused). A changed camera_info restarts it.
 
 Bad input is dropped with a throttled warning, never a crash: unsupported encodings, an
@@ -22,7 +22,7 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from .common import declare_schema, OUT_QOS, run, SENSOR_QOS, warn_dropped
+from .common import declare_node, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from ... import params as schema
 from ...vision.tracker import TrackerParams
 from ..tracker_io import Dropped, TrackerSession
@@ -30,15 +30,17 @@ from ..tracker_io import Dropped, TrackerSession
 
 class LineTrackerNode(Node):
 
+    NODE_NAME = 'line_tracker'
+
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
-        super().__init__('line_tracker', **kwargs)
-        v = declare_schema(self, schema.TRACKER)
+        super().__init__(self.NODE_NAME, **kwargs)
+        v = declare_node(self, self.NODE_NAME)
         self.camera_frame, self.n_lines, self.debug = (v['camera_frame'], v['n_lines'],
                                                        v['debug_image'])
-        ends = [] if v['endpoints'] is None else list(v['endpoints'])
-        if len(ends) % 4 or not np.all(np.isfinite(ends)):
-            raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
+        ends = v['endpoints']             # a multiple of 4 (the schema); empty: LSD
+        if not np.all(np.isfinite(ends)):
+            raise ValueError('endpoints must be finite numbers')
         self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if len(ends) else None
         self.params = TrackerParams(**{p.name: v[p.name] for p in schema.TRACKER_TUNING})
         self.pub = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
@@ -111,7 +113,7 @@ class LineTrackerNode(Node):
 
 
 def main(args=None):
-    run(LineTrackerNode, args)
+    return run(LineTrackerNode, args)
 
 
 if __name__ == '__main__':
