@@ -141,6 +141,84 @@ def test_params_file_is_used(sim_bag, tmp_path, capsys):
     assert not (tmp_path / 'x').exists()
 
 
+def _raw(bag):
+    """Return the messages of a bag as (topic, log time, serialized bytes): bit for bit."""
+    with Reader(bag) as r:
+        return [(c.topic, t, bytes(raw)) for c, t, raw in r.messages()]
+
+
+def test_no_file_config_file_and_one_key_files_give_identical_outputs(
+        sim_bag, tmp_path, capsys):
+    """Params files layer on the node's defaults: a one-key file changes that key only."""
+    from active_sfm_lines.ros.paths import config_file
+    half = tmp_path / 'half.yaml'
+    half.write_text('estimator:\n  ros__parameters:\n    marker_half_length: 2.0\n')
+    frame = tmp_path / 'frame.yaml'     # the bag's frame, written out
+    frame.write_text('/**:\n  ros__parameters:\n    camera_frame: camera_optical_frame\n')
+    runs = {'bare': [], 'config': ['--params-file', config_file('estimator')],
+            'half': ['--params-file', str(half)], 'frame': ['--params-file', str(frame)],
+            'int': ['-p', 'alpha:=300'],              # an integer for a double
+            'layered': ['--params-file', config_file('estimator'), '--params-file', str(half),
+                        '-p', 'marker_half_length:=1.0']}
+    got = {}
+    for k, extra in runs.items():
+        out = tmp_path / k
+        rc, _, err = run_cli(['replay', str(sim_bag), '-o', str(out), '--no-figures',
+                              '--no-progress'] + extra, capsys)
+        assert rc == 0, err
+        s = json.loads((out / 'summary.json').read_text())
+        csvs = {f: (out / f).read_bytes() for f in s['files'] if f.endswith('.csv')}
+        got[k] = (_raw(out / 'estimates'), csvs, s['parameters'])
+    raw, csvs, params = got['bare']
+    assert len(raw) == 121 and len(csvs) == 3
+    assert params == rp.estimator_params()
+    for k, (r, c, p) in got.items():
+        assert r == raw and c == csvs, k                       # bit for bit
+        diff = {n for n in p if p[n] != params[n]}
+        assert diff == ({'marker_half_length'} if k == 'half' else set()), (k, diff)
+    assert got['half'][2]['marker_half_length'] == 2.0
+
+
+def test_one_key_file_for_the_robot_frame(sim_bag, tmp_path, capsys):
+    """A bag whose camera frame is named differently needs that one key, nothing else."""
+    bag = tmp_path / 'cam'
+    record_sim(bag, duration=4.0, n_lines=3, seed=3, camera_frame='cam')
+    rc, _, err = run_cli(['replay', str(bag), '-o', str(tmp_path / 'x'), '--no-figures'],
+                         capsys)
+    assert rc == 2 and "is not 'camera_optical_frame'" in err      # every normals dropped
+    yml = tmp_path / 'robot.yaml'
+    yml.write_text('estimator:\n  ros__parameters:\n    camera_frame: cam\n')
+    out, ref = tmp_path / 'robot', tmp_path / 'ref'
+    assert run_cli(['replay', str(bag), '-o', str(out), '--no-figures', '--params-file',
+                    str(yml)], capsys)[0] == 0
+    assert run_cli(['replay', str(sim_bag), '-o', str(ref), '--no-figures'], capsys)[0] == 0
+    est, want = read_estimates(out / 'estimates'), read_estimates(ref / 'estimates')
+    assert est.keys() == want.keys()
+    for t, (fr, *v) in est.items():
+        assert fr == 'cam' and all(np.array_equal(a, b) for a, b in zip(v, want[t][1:]))
+    p = json.loads((out / 'summary.json').read_text())['parameters']
+    assert p == dict(rp.estimator_params(), camera_frame='cam')
+
+
+def test_unknown_parameter_names_exit_2_with_the_closest_name(sim_bag, tmp_path, capsys):
+    yml = tmp_path / 'mine.yaml'
+    yml.write_text('estimator:\n  ros__parameters:\n    alpah: 500\n')
+    for extra, name, near in ((['--params-file', str(yml)], 'alpah', 'alpha'),
+                              (['-p', 'max_subtsep:=0.01'], 'max_subtsep', 'max_substep'),
+                              (['-p', 'line_tracker:n_line:=2'], 'n_line', 'n_lines'),
+                              (['-p', 'estimater:alpha:=1.0'], 'estimater', 'estimator')):
+        rc, out, err = run_cli(['replay', str(sim_bag), '-o', str(tmp_path / 'x')] + extra,
+                               capsys)
+        assert rc == 2 and not out, extra
+        assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err, err
+        assert f"'{name}'" in err and f"did you mean '{near}'" in err, err
+    assert not (tmp_path / 'x').exists()
+    # a shared /** section may hold another node's parameters
+    yml.write_text('/**:\n  ros__parameters:\n    control_rate: 20.0\n    use_sim_time: true\n')
+    assert run_cli(['replay', str(sim_bag), '-o', str(tmp_path / 'y'), '--no-figures',
+                    '--params-file', str(yml)], capsys)[0] == 0
+
+
 def test_missing_topic_lists_the_bag_topics(sim_bag, tmp_path, capsys):
     rc, _, err = run_cli(['replay', str(sim_bag), '-o', str(tmp_path / 'o'),
                           '--odom-topic', 'robot/odom'], capsys)

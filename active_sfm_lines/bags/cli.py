@@ -41,10 +41,11 @@ def cmd_replay(a):
         if v:
             topics[role] = v
     try:
-        s = replay(a.bag, out, params_file=a.params_file, overwrite=a.overwrite,
+        s = replay(a.bag, out, params_files=a.params_file or (), overwrite=a.overwrite,
                    remap=_remaps(a.remap), topics=topics, input_kind=a.input,
-                   tracker_params_file=a.tracker_params_file,
+                   tracker_params_files=a.tracker_params_file or (),
                    tracker_overrides=({'n_lines': a.tracker_lines} if a.tracker_lines else None),
+                   overrides=a.param,
                    figures=not a.no_figures,
                    storage=a.storage, progress=progress)
     except KeyboardInterrupt:
@@ -98,13 +99,17 @@ def cmd_record(a):
 
 def register(sub):
     """Add the replay, play and record subcommands to an argparse subparsers object."""
-    from .replay import default_params_file
     p = sub.add_parser('replay', help='offline replay of a bag through the estimator (no DDS)')
     p.add_argument('bag', help='rosbag2 bag (directory, or .mcap / .db3 file)')
     p.add_argument('--output', '-o', help='output directory (default out/replay/<bag name>)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing output')
-    p.add_argument('--params-file', default=None,
-                   help=f'estimator parameters (ROS 2 YAML; default {default_params_file()})')
+    p.add_argument('--params-file', action='append', metavar='FILE',
+                   help='estimator parameters (ROS 2 YAML), layered on the node\'s defaults '
+                        '(= config/estimator.yaml) like ros2 --params-file: repeatable, later '
+                        'files win; an unknown name is an error')
+    p.add_argument('-p', '--param', action='append', metavar='NAME:=VALUE',
+                   help='estimator parameter override after the files, like ros2 -p '
+                        '(repeatable; line_tracker:NAME:=VALUE for the tracker of image bags)')
     p.add_argument('--input', choices=('auto', 'normals', 'images'), default='auto',
                    help='lines/normals, or camera images through the tracker (auto: normals '
                         'if the bag has them)')
@@ -114,9 +119,9 @@ def register(sub):
                           ('image', 'camera/image_raw'), ('camera-info', 'camera/camera_info'),
                           ('truth', 'ground_truth/lines')):
         p.add_argument(f'--{role}-topic', metavar='NAME', help=f'topic name ({default})')
-    p.add_argument('--tracker-params-file', default=None,
-                   help='image bags: line_tracker parameters (ROS 2 YAML; default '
-                        f"{default_params_file('line_tracker')})")
+    p.add_argument('--tracker-params-file', action='append', metavar='FILE',
+                   help='image bags: line_tracker parameters (ROS 2 YAML), layered on its '
+                        'defaults (= config/line_tracker.yaml); repeatable')
     p.add_argument('--tracker-lines', type=int, default=None,
                    help='image bags: lines the tracker initialises (overrides n_lines)')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',

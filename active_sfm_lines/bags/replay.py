@@ -15,8 +15,9 @@ them), as fast as it can, and writes into ``--output``:
 
 Messages are converted exactly as the node converts them (frame checks, ``msgs`` parsers,
 :meth:`Estimator.add_odom` / :meth:`Estimator.add_normals`, ``msgs.estimates_to_cloud``),
-and the Estimator is built from the same YAML parameter file as the node
-(:func:`estimator_params`), so a replay reproduces what the live node published.
+and the Estimator is built from the parameters the node declares, layered as ROS layers them
+(schema defaults, then each ``--params-file``, then ``-p NAME:=VALUE``;
+:func:`estimator_params`), so a replay reproduces what the live node published.
 
 The output is written into a hidden temporary sibling directory and renamed at the end: an
 interrupted or failed replay leaves nothing behind.
@@ -27,7 +28,6 @@ from pathlib import Path
 import time
 
 import numpy as np
-import yaml
 
 from ..core import metrics
 from ..ros import msgs
@@ -53,76 +53,46 @@ TOPICS = {
     'estimates': ('lines/estimates', 'sensor_msgs/msg/PointCloud2'),
 }
 
-#: The estimator node's parameters used by the core, with the node's defaults and ranges
-#: (nodes/estimator.py declares the same; ``None``: no range).
-_CORE_KEYS = tuple(p.name for p in schema.ESTIMATOR_CORE)
-
-
 # --------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------
 
+
 def default_params_file(node='estimator'):
-    """Path of the package's config/<node>.yaml (see :func:`paths.config_file`)."""
+    """Return the path of the package's config/<node>.yaml (see :func:`paths.config_file`).
+
+    The file holds the node's declared defaults (it is generated from the schema), so a
+    replay without ``--params-file`` runs with the same values.
+    """
     return config_file(node)
 
 
-def _node_section(doc, node):
-    """Merge the ``ros__parameters`` that apply to ``node`` (``/**`` first, like rcl)."""
-    out = {}
-    if not isinstance(doc, dict):
-        raise ValueError('parameter file must be a mapping of node names')
-    for key in ('/**', node, '/' + node):
-        sec = doc.get(key)
-        if sec is None:
-            continue
-        if not isinstance(sec, dict) or not isinstance(sec.get('ros__parameters', {}), dict):
-            raise ValueError(f"parameter file section '{key}' has no ros__parameters mapping")
-        out.update(sec.get('ros__parameters') or {})
-    return out
+def _files(params_files):
+    """None, '' or False: no file; one path; or a sequence of paths (applied in order)."""
+    if not params_files:
+        return []
+    if isinstance(params_files, (str, os.PathLike)):
+        return [os.fspath(params_files)]
+    return [os.fspath(f) for f in params_files]
 
 
-def _apply_file_and_overrides(p, params_file, node, overrides, what):
-    """Update the defaults ``p`` from the file's sections for ``node``, then ``overrides``.
+def estimator_params(params_files=(), overrides=None):
+    """Estimator node parameters as the node would get them, without ROS.
 
-    ``params_file`` None: the package's config/<node>.yaml; '' or False: no file. Keys the
-    node does not declare are ignored in the file (as rcl does) and refused in overrides.
+    The schema's defaults (:data:`params.ESTIMATOR`, what the node declares), then each of
+    ``params_files`` in order (sections ``/**`` and ``estimator``), then ``overrides``
+    ({name: value} or ``NAME:=VALUE`` strings); see :func:`params.resolve`.
+
+    :raises ValueError: one line: unreadable file, unknown name (with the closest known
+        one), wrong type, value out of range.
     """
-    if params_file is None:
-        params_file = default_params_file(node)
-    if params_file:
-        try:
-            with open(params_file) as f:
-                doc = yaml.safe_load(f) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f'cannot read parameter file {params_file}: '
-                             f'{" ".join(str(exc).split())}') from None
-        p.update({k: v for k, v in _node_section(doc, node).items() if k in p})
-    for k, v in (overrides or {}).items():
-        if k not in p:
-            raise ValueError(f'unknown {what} parameter {k!r}')
-        p[k] = v
-
-
-def estimator_params(params_file=None, overrides=None, node='estimator'):
-    """Estimator node parameters from a ROS 2 YAML parameter file, as the node would get them.
-
-    Starts from the node's declared defaults, applies the file's ``/**`` and ``<node>``
-    sections, then ``overrides``; checks the node's declared ranges. ``params_file`` None:
-    the package's config/estimator.yaml; '' or False: the defaults only.
-
-    :raises ValueError: unreadable file, wrong types, or a value out of its range.
-    """
-    p = {q.name: q.default for q in schema.ESTIMATOR}
-    _apply_file_and_overrides(p, params_file, node, overrides, 'estimator')
-    return schema.check(schema.ESTIMATOR, p, 'estimator')
+    return schema.resolve('estimator', _files(params_files), overrides)
 
 
 def make_estimator(params):
     """Build the Estimator the node builds from the same parameters (see nodes/estimator.py)."""
     ext = Extrinsic.from_rpy(list(params['camera_xyz']), list(params['camera_rpy']))
-    kw = {k: params[k] for k in _CORE_KEYS}
-    return Estimator(ext, **kw)
+    return Estimator(ext, **{q.name: params[q.name] for q in schema.ESTIMATOR_CORE})
 
 
 class NodeCore:
@@ -242,18 +212,19 @@ def _remap_arg(remap):
 
 
 def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
-               tracker_params_file=None, tracker_overrides=None, progress=False,
+               tracker_params_files=(), tracker_overrides=None, progress=False,
                on_message=None):
     """Run the estimator over a bag in memory; return a :class:`ReplayResult`.
 
-    :param params: estimator parameters (default: :func:`estimator_params` of the package's
-        config/estimator.yaml).
+    :param params: estimator parameters (default: :func:`estimator_params`, the node's
+        declared defaults).
     :param remap: ``{bag_topic: name}`` or a list of ``'FROM:=TO'``.
     :param topics: optional ``{role: name}`` overriding :data:`TOPICS` names (roles odom,
         normals, image, camera_info, truth).
     :param input_kind: 'normals', 'images', or 'auto' (normals if the bag has them).
-    :param tracker_params_file: image mode: the line_tracker YAML file (default the
-        package's config/line_tracker.yaml); ``tracker_overrides``: e.g. ``{'n_lines': 2}``.
+    :param tracker_params_files: image mode: line_tracker parameter files, layered on the
+        node's defaults (:func:`tracker_params`); ``tracker_overrides``: then e.g.
+        ``{'n_lines': 2}``.
     :param on_message: optional callback ``f(count)`` after every message (tests).
     :raises BagError, BagTopicError: unreadable bag, missing topics (the message lists the
         topics the bag has).
@@ -287,7 +258,7 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
         role_of = {names[r]: r for r in roles}
         res.counts = {r: 0 for r in roles}
         bar = outputs.Progress(total, progress)
-        tracker = (TrackerCore(tracker_params(tracker_params_file, tracker_overrides))
+        tracker = (TrackerCore(tracker_params(tracker_params_files, tracker_overrides))
                    if input_kind == 'images' else None)
         t_start = time.perf_counter()
         n = 0
@@ -332,19 +303,16 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
     return res
 
 
-def tracker_params(params_file=None, overrides=None):
-    """line_tracker node parameters from its YAML file (default config/line_tracker.yaml).
+def tracker_params(params_files=(), overrides=None):
+    """line_tracker node parameters, layered like :func:`estimator_params`.
 
-    Defaults and ranges from :data:`params.TRACKER`, the schema the node declares, and the
-    node's ``endpoints`` check.
+    The schema's defaults (:data:`params.LINE_TRACKER`), each of ``params_files``
+    (sections ``/**`` and ``line_tracker``), then ``overrides``; and the node's check that
+    the ``endpoints`` are finite.
     """
-    p = {q.name: q.default for q in schema.TRACKER}
-    _apply_file_and_overrides(p, params_file, 'line_tracker', overrides, 'line_tracker')
-    p = schema.check(schema.TRACKER, p, 'line_tracker')
-    ends = [] if p['endpoints'] is None else list(p['endpoints'])
-    if len(ends) % 4 or not np.all(np.isfinite(np.asarray(ends, float))):
-        raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
-    p['endpoints'] = [float(x) for x in ends] or None
+    p = schema.resolve('line_tracker', _files(params_files), overrides)
+    if not np.all(np.isfinite(np.asarray(p['endpoints'], float))):
+        raise ValueError('line_tracker parameter endpoints must be finite numbers')
     return p
 
 
@@ -411,26 +379,37 @@ class TrackerCore:
                 'init_frames': self.init_frames, 'tracker_time_s': self.time}
 
 
-def replay(bag, output, params_file=None, overwrite=False, remap=None, topics=None,
-           input_kind='auto', tracker_params_file=None, tracker_overrides=None, figures=True,
-           storage='mcap', progress=False, on_message=None):
+def replay(bag, output, params_files=(), overwrite=False, remap=None, topics=None,
+           input_kind='auto', tracker_params_files=(), tracker_overrides=None, figures=True,
+           storage='mcap', progress=False, on_message=None, overrides=None):
     """Replay ``bag`` and write the outputs into ``output``; return the summary dict.
+
+    Parameters as the nodes get them: the schema's defaults, then each of ``params_files``
+    (estimator) / ``tracker_params_files`` (line_tracker, image bags) in order, then
+    ``overrides``: ``NAME:=VALUE`` strings for the estimator, ``line_tracker:NAME:=VALUE``
+    for the tracker (``estimator:NAME:=VALUE`` also works), or {node: {name: value}}.
 
     Everything is written into a temporary sibling directory renamed to ``output`` at the
     end; on any exception (KeyboardInterrupt included) nothing is left behind.
     """
     out = Path(os.path.abspath(os.fspath(output)))
     outputs.check_output(out, overwrite)
-    params = estimator_params(params_file)
-    res = replay_bag(bag, params, remap, topics, input_kind, tracker_params_file,
-                     tracker_overrides, progress, on_message)
+    if not isinstance(overrides, dict):
+        overrides = schema.split_overrides(overrides, ('estimator', 'line_tracker'))
+    params = estimator_params(params_files, overrides.get('estimator'))
+    trk = dict(overrides.get('line_tracker') or {}, **(tracker_overrides or {}))
+    # checked now, so that a bad tracker parameter fails before the bag is read
+    tracker_params(tracker_params_files, trk)
+    res = replay_bag(bag, params, remap, topics, input_kind, tracker_params_files, trk,
+                     progress, on_message)
     if not res.est:
         raise BagError(f'bag {bag}: no estimate was produced ({res.counts} messages read, '
                        f'dropped {res.dropped}: {res.reasons or "no reason recorded"})')
     series = res.series()
     summary = outputs.summarize(res, series)
     summary['bag'] = os.path.abspath(os.fspath(bag))
-    summary['params_file'] = params_file or default_params_file()
+    summary['params_files'] = [os.path.abspath(f) for f in _files(params_files)]
+    summary['parameters'] = params
     summary['output'] = str(out)
     summary['table'] = outputs.write(out, overwrite, res, series, summary, storage, figures)
     return summary
