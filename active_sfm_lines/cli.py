@@ -14,20 +14,32 @@ from .core.metrics import write_json
 from .core.simulation import paper_scenario, planar_scenario, SimConfig
 
 
+#: the paper's simulation setup (Sec. IV-A): the defaults of simulate and montecarlo
+PAPER = SimConfig()
+
+
 def _sim_args(p):
+    d = PAPER
     p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
-    p.add_argument('--duration', type=float, default=10.0, help='simulated time, s (10)')
-    p.add_argument('--dt', type=float, default=0.005, help='control/measurement period, s')
-    p.add_argument('--alpha', type=float, default=2000.0, help='observer gain alpha (2000)')
-    p.add_argument('--k1', type=float, default=1.0, help='eigenvalue regulation gain (1)')
-    p.add_argument('--k2', type=float, default=1.0, help='null-space gain (1)')
-    p.add_argument('--sigma-des', type=float, nargs=2, default=(0.1, 0.2),
-                   metavar=('S1', 'S2'), help='target eigenvalues sigma^2 (0.1 0.2)')
-    p.add_argument('--variant', choices=('bounded', 'paper'), default='bounded',
+    p.add_argument('--duration', type=float, default=d.duration,
+                   help=f'simulated time, s ({d.duration:g})')
+    p.add_argument('--dt', type=float, default=d.dt,
+                   help=f'control/measurement period, s ({d.dt:g})')
+    p.add_argument('--alpha', type=float, default=d.alpha,
+                   help=f'observer gain alpha ({d.alpha:g})')
+    p.add_argument('--k1', type=float, default=d.k1,
+                   help=f'eigenvalue regulation gain ({d.k1:g})')
+    p.add_argument('--k2', type=float, default=d.k2, help=f'null-space gain ({d.k2:g})')
+    p.add_argument('--sigma-des', type=float, nargs=2, default=tuple(d.sigma_des),
+                   metavar=('S1', 'S2'),
+                   help='target eigenvalues sigma^2 ({:g} {:g})'.format(*d.sigma_des))
+    p.add_argument('--variant', choices=('bounded', 'paper'), default=d.variant,
                    help="control law: 'bounded' (default, damped null space, |nu| <= nu-max) "
                         "or 'paper' (eq. control_law as printed: |nu| grows like exp(k2 t))")
-    p.add_argument('--nu-max', type=float, default=1.0, help='speed bound, bounded law (m/s)')
-    p.add_argument('--nu0', type=float, default=0.3, help='initial speed (m/s)')
+    p.add_argument('--nu-max', type=float, default=d.nu_max,
+                   help=f'speed bound, bounded law (m/s, {d.nu_max:g})')
+    p.add_argument('--nu0', type=float, default=d.nu0,
+                   help=f'initial speed (m/s, {d.nu0:g})')
     p.add_argument('--lines', type=int, choices=(1, 3), default=1, help='number of lines')
     p.add_argument('--base', choices=('6dof', 'planar'), default='6dof',
                    help='6-dof camera (paper simulation) or omnidirectional base (3 dof)')
