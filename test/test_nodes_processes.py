@@ -193,3 +193,42 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         ex.shutdown()
         probe.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
+    """A wrong type exits 2 with one line; an integer is a double; an unknown name a warning."""
+    if _script('estimator') is None:
+        pytest.skip('console scripts not installed (pip install -e .)')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('estimator:\n  ros__parameters:\n    alpha: abc\n')
+    r = subprocess.run([_script('estimator'), '--ros-args', '--params-file', str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.strip() == ("estimator: cannot start: estimator parameter alpha must be a "
+                                "number, got 'abc'"), r.stderr
+    assert 'Traceback' not in r.stdout + r.stderr
+    mine = tmp_path / 'mine.yaml'
+    mine.write_text('estimator:\n  ros__parameters:\n    alpha: 300\n    alpah: 500\n')
+    p = subprocess.Popen([_script('estimator'), '--ros-args', '--params-file', str(mine)],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        t_end = time.monotonic() + 30.0
+        while time.monotonic() < t_end:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'estimator ready' in line:
+                break
+        out = ''.join(lines)
+        assert "unknown estimator parameter 'alpah'" in out and "did you mean 'alpha'" in out
+        assert 'estimator ready (alpha 300)' in out, out
+        p.send_signal(signal.SIGINT)
+        assert p.wait(10) == 0
+        assert 'Traceback' not in out + p.stdout.read()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+        p.stdout.close()
