@@ -106,3 +106,12 @@ def test_import_parser_sees_relative_imports():
     names = _package_imports(os.path.join(ROOT, *m.split('.')) + '.py', m)
     assert 'active_sfm_lines.core.estimator' in names
     assert 'active_sfm_lines.params' in names
+
+
+def test_params_imports_with_ros_blocked():
+    """The parameter schema is ROS-free too: the nodes, the replay and the docs share it."""
+    mods = _modules('params')
+    assert 'active_sfm_lines.params' in mods and len(mods) >= 4, mods
+    r = subprocess.run([sys.executable, '-c', _BLOCKER, ROOT] + mods,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -190,7 +190,7 @@ def test_initialises_from_lsd_without_endpoints():
         truth = true_normals(world.segments_cam())
         a = np.arccos(np.clip(np.abs(h @ truth.T), 0, 1))
         assert sorted(a.argmin(1).tolist()) == [0, 1, 2] and a.min(1).max() < 2e-3
-        with pytest.raises(ValueError, match='4 finite numbers per line'):
+        with pytest.raises(ValueError, match='endpoints must have a multiple of 4 values, got 3'):
             LineTrackerNode(context=ctx, parameter_overrides=[
                 Parameter('endpoints', value=[1.0, 2.0, 3.0])])
         node.destroy_node()
@@ -220,7 +220,8 @@ def test_sim_base_image_mode_publishes_images_not_normals():
         assert got['image'].header == info.header == got['truth'].header
         assert got['image'].header.frame_id == FRAME
         assert np.median(img[55:95, 150:450]) == pytest.approx(205, abs=15)   # occluder
-        with pytest.raises(ValueError, match="'normals' or 'image'"):
+        with pytest.raises(ValueError,
+                           match="measurements must be one of normals, image; got 'pixels'"):
             SimBaseNode(context=ctx, parameter_overrides=[
                 Parameter('measurements', value='pixels')])
         node.destroy_node()
