@@ -1,0 +1,355 @@
+"""Recursive per-line estimator beside the paper's observer: an EKF on the 4-dof line chart.
+
+The paper's observer (eq. obs_z) corrects chi with a constant gain alpha; it does not
+accumulate information over time, so with noisy normals it stays far from what the data allow.
+This filter keeps, per line, the minimal state of :mod:`line_model` -- the line in the CURRENT
+camera frame as h and chi = d / l (Sec. III) in the chart (Q = [h, b1, b2], c), with a 4x4
+covariance P -- and treats each normals message as a Kalman measurement.
+
+Model
+-----
+* Static line, moving camera. Between the line's previous normals stamp t0 and the new one t1
+  the camera moves by T_rel = T(t0)^-1 T(t1), dead-reckoned from the interpolated odometry
+  twists (:class:`dead_reckoning.DeadReckoner`, exact SE(3) steps); the line is carried into
+  the new camera frame exactly, n_B = R^T (h - t x chi), d_B = R^T chi (eq. depth_moment
+  under a rigid motion, the integral of eqs. ddyn-depthdyn), and P by the Jacobian of that map
+  (:func:`line_model.transform`): P <- F P F^T + G Q G^T, with Q the covariance of T_rel's
+  error implied by the relative twist noise ``noise_twist`` (see
+  :meth:`DeadReckoner.pose_noise`: each base_link twist component of each odometry sample has
+  std noise_twist |component|; its covariance is mapped to the camera twist by the extrinsic
+  and integrated with the interpolation weights). Twist noise is thus process noise of the
+  line in the camera frame: it is what limits how far back measurements stay informative.
+  With noise_twist = 0 the filter is an EKF on the static line expressed in moving
+  coordinates: the information of all past normals accumulates.
+* Measurement: the measured normal h_meas against the predicted h, residual in h's tangent
+  plane (:func:`line_model.residual`, sign-invariant), noise std ``noise_h`` (rad) per
+  tangent axis, as :func:`simulation.perturb_normals` applies it.
+* Prior of a new line: h from its first normal (std noise_h), chi = b1 / initial_depth (b1 the
+  in-plane unit vector nearest the camera x axis, as :func:`estimator.initial_chi`), with std
+  ``prior_chi`` (1/m, default 1 / initial_depth) on each tangent component of chi: any
+  direction in the plane and depths from about initial_depth / 2 to infinity within one
+  sigma.
+* Chart updates: delta = K r, (Q, c) <- retract(Q, c, delta), Joseph-form covariance update.
+
+Resets: an interval longer than ``max_gap``, odometry that does not cover it (a hole longer
+than max_gap, or no pose at either end), or a propagation that fails (the estimated line
+through the camera centre) re-initialises the line: h from the new normal, chi kept
+(projected orthogonal to h) with the prior covariance. The state never becomes NaN.
+
+Mismatches with the simulated bags, stated: the filter uses the measured twist components for
+the twist noise std (the simulation scales the true ones), ignores the interpolation error of
+the true motion between odometry samples and the correlation between lines (one pose error is
+shared by all lines of a camera; each line's filter treats it as its own), and evaluates the
+twist-noise covariance in the camera frame at t1.
+
+Per message cost: one pose query, one pose-noise covariance per group of lines sharing their
+previous stamp, then vectorised numpy over the lines of the message (bench/bench_filter.py).
+"""
+
+import math
+
+import numpy as np
+
+from . import line_kernels as lk
+from . import line_model as lm
+from .dead_reckoning import DeadReckoner, _mtv, relative
+from .extrinsic import Extrinsic
+from .geometry import check_finite
+
+
+class LineFilter:
+    """Bank of per-line EKFs fed with stamped odometry and normals (see the module docstring)."""
+
+    def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
+                 prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
+                 buffer_duration=5.0):
+        """Create an empty filter; parameters as in the module docstring and :meth:`set_params`."""
+        self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
+        self.reckoner = DeadReckoner(self.extrinsic, buffer_duration)
+        self.set_params(noise_h=noise_h, noise_twist=noise_twist, initial_depth=initial_depth,
+                        prior_chi=prior_chi, id_timeout=id_timeout, max_gap=max_gap,
+                        odom_hold=odom_hold)
+        self._ids = []          # id of each row
+        self._s = []            # per row: line_kernels state (chart and covariance)
+        self._t = []            # stamp of each row's state
+        self._pose = []         # dead-reckoned camera pose (R9, p3) used at that stamp, or None
+        self._pend = []         # per row: None or (state before, t0, pose at t0, t1, h1)
+        self.t_normals = None
+        self.redone = 0         # measurements re-applied once the odometry covered them
+        self.resets = 0
+
+    def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
+                   id_timeout=None, max_gap=None, odom_hold=None):
+        """Change parameters at run time; ValueError (and no change) if one is out of range.
+
+        ``noise_h`` (rad, > 0): std of the normals per tangent axis; ``noise_twist`` (>= 0):
+        relative std of each odometry twist component; ``initial_depth`` (m, > 0);
+        ``prior_chi`` (1/m, > 0; default 1 / initial_depth, following it until set);
+        ``id_timeout``, ``max_gap`` (s, > 0); ``odom_hold`` (s, >= 0). New values apply
+        from the next message on (priors: to lines started or reset after the change).
+        """
+        pos = {'noise_h': noise_h, 'initial_depth': initial_depth, 'prior_chi': prior_chi,
+               'id_timeout': id_timeout, 'max_gap': max_gap}
+        nonneg = {'noise_twist': noise_twist, 'odom_hold': odom_hold}
+        for name, v in pos.items():
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {v}')
+        for name, v in nonneg.items():
+            if v is not None and not (np.isfinite(v) and v >= 0):
+                raise ValueError(f'{name} must be finite and >= 0, got {v}')
+        for name, v in dict(pos, **nonneg).items():
+            if v is not None:
+                setattr(self, name, float(v))
+        if prior_chi is not None:
+            self._prior_chi_given = True
+        elif not getattr(self, '_prior_chi_given', False):
+            self.prior_chi = 1.0 / self.initial_depth
+
+    @property
+    def n_lines(self):
+        """Number of tracked lines."""
+        return len(self._ids)
+
+    @property
+    def ids(self):
+        """Ids of the tracked lines (array)."""
+        return np.array(self._ids, np.int64)
+
+    @property
+    def Q(self):
+        """Chart bases [h, b1, b2] of the tracked lines (N, 3, 3), columns."""
+        return np.array([s[:9] for s in self._s]).reshape(-1, 3, 3).transpose(0, 2, 1)
+
+    @property
+    def c(self):
+        """Chart coordinates of chi (N, 2)."""
+        return np.array([s[9:11] for s in self._s]).reshape(-1, 2)
+
+    @property
+    def P(self):
+        """Covariances of the chart coordinates (N, 4, 4)."""
+        return np.array([s[lk.P0:] for s in self._s]).reshape(-1, 4, 4)
+
+    @property
+    def t_last(self):
+        """Stamp of each line's state (N,)."""
+        return np.array(self._t)
+
+    def add_odom(self, t, v_base, w_base):
+        """Buffer an odometry twist given in base_link; ValueError if rejected.
+
+        Lines whose last normals stamp lay past the newest odometry (pose held) and is now
+        covered are re-applied from their previous state with the interpolated pose.
+        """
+        self.reckoner.add(t, v_base, w_base)
+        if any(p is not None for p in self._pend):
+            self._redo(float(t))
+
+    def _redo(self, t_odom):
+        groups = {}
+        for r, p in enumerate(self._pend):
+            if p is not None and p[3] <= t_odom:
+                groups.setdefault((p[1], p[3], p[0] is None), []).append(r)
+        for (t0, t1, fresh), rows in groups.items():
+            T1 = self.reckoner.pose(t1)
+            for r in rows:
+                self._pose[r] = T1
+            if not fresh:
+                T0 = self._pend[rows[0]][2]
+                for r in rows:
+                    self._s[r][:] = self._pend[r][0]
+                self._advance(rows, [self._pend[r][4] for r in rows], t0, t1, T0, T1)
+                self.redone += len(rows)
+            for r in rows:
+                self._pend[r] = None
+
+    # ----------------------------------------------------------------------------------------
+    def _prior_diag(self):
+        v = self.noise_h ** 2
+        w = self.prior_chi ** 2
+        return (v, v, w, w)
+
+    def _start(self, h):
+        b1 = lk.basis_from(h, (1.0, 0.0, 0.0) if abs(h[0]) < 0.9 else (0.0, 1.0, 0.0))
+        return lk.new_state(h, b1, 1.0 / self.initial_depth, 0.0, self._prior_diag())
+
+    def _restart(self, s, h):
+        """State restarted from normal h: chi kept (projected orthogonal to h), prior P."""
+        if s[0] * h[0] + s[1] * h[1] + s[2] * h[2] < 0:
+            h = (-h[0], -h[1], -h[2])
+        c1, c2 = s[9], s[10]
+        chi = [c1 * s[3 + i] + c2 * s[6 + i] for i in range(3)]
+        k = chi[0] * h[0] + chi[1] * h[1] + chi[2] * h[2]
+        chi = [chi[i] - k * h[i] for i in range(3)]
+        try:
+            b1 = lk.basis_from(h, tuple(s[3:6]))
+        except ValueError:                       # pragma: no cover - basis_from always finds one
+            return self._start(h)
+        b2 = (h[1] * b1[2] - h[2] * b1[1], h[2] * b1[0] - h[0] * b1[2],
+              h[0] * b1[1] - h[1] * b1[0])
+        n = lk.new_state(h, b1, sum(a * b for a, b in zip(b1, chi)),
+                         sum(a * b for a, b in zip(b2, chi)), self._prior_diag())
+        return n if lk.finite(n) else self._start(h)
+
+    def add_normals(self, t, ids, h):
+        """Process a normals message (stamp t, ids (N,), unit h (N, 3) in the camera frame).
+
+        Returns a dict with the estimates of this message's lines, in its order, in the
+        camera frame at t: ``ids``, ``d``, ``l``, ``h``, ``chi`` (N, 3) (``h`` signed like
+        the measured normal), ``cov`` (N, 4, 4) the covariance of the chart coordinates
+        (alpha1, alpha2 in rad; gamma1, gamma2 in 1/m), ``std_max`` (N,) its largest
+        standard deviation, ``info_eig`` (N, 4) the eigenvalues of the information matrix
+        cov^-1 (ascending), ``sigma_l`` (N,) the std of the depth l (m, first order),
+        ``innovation`` (N,) the angle (rad) between the measured and the predicted normal,
+        ``nis`` (N,) the normalised innovation squared (chi-square with 2 dof when the model
+        holds), ``new`` and ``reset`` (N,) bool. Raises ValueError (state unchanged) for a
+        stamp that is not newer than the previous message and for non-finite, non-unit or
+        duplicate input.
+        """
+        t = float(check_finite('normals stamp', t))
+        ids = np.asarray(ids).reshape(-1)
+        if ids.dtype.kind not in 'iu':
+            raise ValueError('ids must be integers')
+        h = check_finite('normals', h)
+        if h.size != 3 * len(ids):
+            raise ValueError(f'{len(ids)} ids but normals of shape {h.shape}')
+        h = h.reshape(-1, 3)
+        idl = ids.tolist()
+        if len(set(idl)) != len(idl):
+            raise ValueError('duplicate ids in one normals message')
+        nrm = np.sqrt(np.einsum('ij,ij->i', h, h))
+        if np.any(np.abs(nrm - 1) > 1e-3):
+            raise ValueError('normals must be unit vectors (|h| = 1 within 1e-3), got norms '
+                             f'{np.round(nrm, 6).tolist()}')
+        if self.t_normals is not None and t <= self.t_normals:
+            raise ValueError(f'normals stamp {t:.6f} not after the previous one '
+                             f'{self.t_normals:.6f} (duplicate or out of order): dropped')
+        hl = (h / nrm[:, None]).tolist()
+        self.t_normals = t
+        if self._t and t - min(self._t) > self.id_timeout:
+            self._drop_unseen(t)
+        try:
+            T1 = self.reckoner.pose(t, self.odom_hold)
+        except ValueError:
+            T1 = None
+        row_of = {i: r for r, i in enumerate(self._ids)}
+        n = len(idl)
+        rows = [row_of.get(i, -1) for i in idl]
+        new = [r < 0 for r in rows]
+        reset = [False] * n
+        innovation = [0.0] * n
+        nis = [0.0] * n
+        groups = {}
+        for j, r in enumerate(rows):
+            if r >= 0:
+                groups.setdefault(self._t[r], []).append(j)
+        held = T1 is not None and t > self.reckoner.last
+        for t0, js in groups.items():
+            rs = [rows[j] for j in js]
+            T0 = self._pose[rs[0]]
+            for j, r in zip(js, rs):     # kept to be re-applied once odometry covers t
+                self._pend[r] = (list(self._s[r]), t0, T0, t, hl[j]) if held else None
+            res = self._advance(rs, [hl[j] for j in js], t0, t, T0, T1)
+            for j, (inn, ns, rst) in zip(js, res):
+                innovation[j], nis[j], reset[j] = inn, ns, rst
+        for j in range(n):
+            if new[j]:
+                rows[j] = len(self._ids)
+                self._ids.append(idl[j])
+                self._s.append(self._start(hl[j]))
+                self._t.append(t)
+                self._pose.append(T1)
+                self._pend.append((None, t, None, t, hl[j]) if held else None)
+            else:
+                self._t[rows[j]] = t
+                self._pose[rows[j]] = T1
+        out = self.estimates(rows, h)
+        out.update(ids=ids.astype(np.uint32), innovation=np.array(innovation),
+                   nis=np.array(nis), new=np.array(new, bool), reset=np.array(reset, bool))
+        return out
+
+    def _advance(self, rows, hs, t0, t1, T0, T1):
+        """Propagate rows (sharing t0 and T0) to t1 and update them with normals hs.
+
+        Returns [(innovation, nis, reset)] per row.
+        """
+        ok = self._interval_ok(t0, t1, T1, T0)
+        if ok:
+            R, tt = relative(T0, T1)
+            tau = _mtv(R, tt)
+            factors = (self.reckoner.pose_noise_factors(t0, t1, self.noise_twist)
+                       if self.noise_twist > 0 else ())
+        var_h = self.noise_h ** 2
+        out = []
+        for r, hm in zip(rows, hs):
+            s = self._s[r]
+            reset = False
+            if not (ok and lk.propagate(s, R, tau, factors)):
+                s[:] = self._restart(s, hm)
+                reset = True
+                self.resets += 1
+            inn, nis = lk.update(s, hm, var_h)
+            if not lk.finite(s):             # never NaN downstream: restart the line
+                s[:] = self._start(hm)
+                reset = True
+            out.append((inn, nis, reset))
+        return out
+
+    def _interval_ok(self, t0, t1, T1, T0):
+        return (T0 is not None and T1 is not None and t1 - t0 <= self.max_gap
+                and self.reckoner.max_hole(t0, t1) <= self.max_gap)
+
+    def estimates(self, rows=None, h_ref=None):
+        """Estimates of rows (default all) in their camera frame at their last stamp.
+
+        Keys as :meth:`add_normals` (without the per-message ones); ``h_ref`` (N, 3) signs h
+        (and chi with it: the same line). Scalar code but for one batched eigvalsh.
+        """
+        rows = list(range(self.n_lines)) if rows is None else list(rows)
+        href = None if h_ref is None else np.asarray(h_ref, float).reshape(-1, 3).tolist()
+        D, L, H, C, SL, PP = [], [], [], [], [], []
+        for k, r in enumerate(rows):
+            s = self._s[r]
+            c1, c2 = s[9], s[10]
+            h = s[0:3]
+            chi = [c1 * s[3 + i] + c2 * s[6 + i] for i in range(3)]
+            if href is not None and sum(a * b for a, b in zip(h, href[k])) < 0:
+                h = [-x for x in h]
+                chi = [-x for x in chi]
+            nc = math.sqrt(chi[0] * chi[0] + chi[1] * chi[1] + chi[2] * chi[2])
+            if nc < lm.CHI_MIN:            # a line at infinity: reported at 1 / CHI_MIN
+                sg = 1.0 if h[0] * s[0] + h[1] * s[1] + h[2] * s[2] >= 0 else -1.0
+                chi = [sg * lm.CHI_MIN * x for x in s[3:6]]
+                nc = lm.CHI_MIN
+            P = s[lk.P0:]
+            cn = max(math.hypot(c1, c2), lm.CHI_MIN)
+            u1, u2 = c1 / cn, c2 / cn
+            var = u1 * u1 * P[10] + 2.0 * u1 * u2 * P[11] + u2 * u2 * P[15]
+            l = 1.0 / nc
+            D.append([x / nc for x in chi])
+            L.append(l)
+            H.append(h)
+            C.append(chi)
+            SL.append(l * l * math.sqrt(max(var, 0.0)))
+            PP.append(P)
+        P = np.array(PP).reshape(-1, 4, 4)
+        ev = np.maximum(np.linalg.eigvalsh(P), 1e-300)
+        return {'d': np.array(D).reshape(-1, 3), 'l': np.array(L), 'h': np.array(H).reshape(-1, 3),
+                'chi': np.array(C).reshape(-1, 3), 'cov': P, 'std_max': np.sqrt(ev[:, -1]),
+                'info_eig': 1.0 / ev[:, ::-1], 'sigma_l': np.array(SL)}
+
+    def _drop_unseen(self, t):
+        keep = [t - tl <= self.id_timeout for tl in self._t]
+        for name in ('_ids', '_s', '_t', '_pose', '_pend'):
+            setattr(self, name, [x for x, k in zip(getattr(self, name), keep) if k])
+
+
+def nees(Q, c, P, d_true, l_true, h_true):
+    """Normalised estimation error squared of chart estimates against the true lines.
+
+    (Q, c, P) as kept by :class:`LineFilter` (..., batch); the truth in the same camera frame
+    as binormalized coordinates. Returns e^T P^-1 e with e = local(estimate, truth), (...,).
+    """
+    Qt, ct = lm.from_line(d_true, l_true, h_true)
+    e = lm.local(Q, c, Qt, ct)
+    return np.einsum('...i,...i->...', e, np.linalg.solve(P, e[..., None])[..., 0])

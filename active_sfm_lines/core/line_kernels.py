@@ -1,0 +1,198 @@
+"""Scalar per-line kernels of the line filter: propagation and Kalman update on Python floats.
+
+One normals message carries a few lines; on 4x4 matrices a numpy call costs far more than its
+arithmetic (as for :mod:`kernels`). These functions evaluate, for one line, the same formulas
+as the numpy reference :mod:`line_model` (:func:`line_model.transform` with its Jacobian,
+:func:`line_model.residual`, :func:`line_model.retract`), written out with the structure of
+the Jacobians:
+
+* state: a list of 27 floats, [h (3), b1 (3), b2 (3), c1, c2, P (16, row-major)] -- the chart
+  (Q = [h, b1, b2], c) of :mod:`line_model` and its covariance;
+* F = d(delta_B)/d(delta_A) from b^T dn_j = b^T dh_j - w_j^T (b x tau), tau = R^T t, for
+  b in (b1_B, b2_B, h_B) and the columns w_j = R^T dchi_j, dh_j of the chart;
+* G = d(delta_B)/d(eps) from n_B = |n_B| h_B: with y_b = b x d_B, the rows are
+  (-y_b2 / lam, -b1_B), (y_b1 / lam, -b2_B), (-c1_B y_h / lam, y_b1 / lam),
+  (-c2_B y_h / lam, y_b2 / lam) for (eps_rho, eps_omega);
+* the pose noise enters as a sum of rank-one terms var_j (G m_j)(G m_j)^T
+  (:meth:`dead_reckoning.DeadReckoner.pose_noise_factors`);
+* the update uses H = |mu_1| [[0, 1, 0, 0], [-1, 0, 0, 0]] and P <- P - K S K^T.
+
+test/test_line_filter.py checks them against :mod:`line_model` to round-off.
+"""
+
+import math
+
+from .line_model import N_MIN
+
+#: Index of P (row-major 4x4) in the state list.
+P0 = 11
+
+
+def new_state(h, b1, c1, c2, p_diag):
+    """Return the state of a line: basis [h, b1, h x b1], c = (c1, c2), P = diag(p_diag)."""
+    b2 = (h[1] * b1[2] - h[2] * b1[1], h[2] * b1[0] - h[0] * b1[2], h[0] * b1[1] - h[1] * b1[0])
+    P = [0.0] * 16
+    for i in range(4):
+        P[5 * i] = p_diag[i]
+    return [*h, *b1, *b2, c1, c2, *P]
+
+
+def basis_from(h, ref):
+    """Return b1: ``ref`` projected orthogonal to h, unit (camera x or y if degenerate)."""
+    for r in (ref, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)):
+        k = r[0] * h[0] + r[1] * h[1] + r[2] * h[2]
+        u = (r[0] - k * h[0], r[1] - k * h[1], r[2] - k * h[2])
+        n = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        if n > 0.3:
+            return (u[0] / n, u[1] / n, u[2] / n)
+    raise ValueError('h has no orthogonal reference')       # pragma: no cover
+
+
+def propagate(s, R, tau, factors):
+    """Carry state ``s`` (in place) into camera B at pose (R, t) of A; tau = R^T t.
+
+    R: row-major 9-tuple; ``factors``: iterable of (var, (m_rho, m_omega) 6-tuple) rank-one
+    terms of the pose-noise covariance. Returns False (state unchanged) if the line passes
+    through camera B's centre.
+    """
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+    c1, c2 = s[9], s[10]
+    # R^T columns
+    x, y, z = s[0], s[1], s[2]
+    hh = (r0 * x + r3 * y + r6 * z, r1 * x + r4 * y + r7 * z, r2 * x + r5 * y + r8 * z)
+    x, y, z = s[3], s[4], s[5]
+    b1h = (r0 * x + r3 * y + r6 * z, r1 * x + r4 * y + r7 * z, r2 * x + r5 * y + r8 * z)
+    x, y, z = s[6], s[7], s[8]
+    b2h = (r0 * x + r3 * y + r6 * z, r1 * x + r4 * y + r7 * z, r2 * x + r5 * y + r8 * z)
+    dB = (c1 * b1h[0] + c2 * b2h[0], c1 * b1h[1] + c2 * b2h[1], c1 * b1h[2] + c2 * b2h[2])
+    t0, t1, t2 = tau
+    n = (hh[0] - (t1 * dB[2] - t2 * dB[1]), hh[1] - (t2 * dB[0] - t0 * dB[2]),
+         hh[2] - (t0 * dB[1] - t1 * dB[0]))
+    lam = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    if not lam >= N_MIN:
+        return False
+    il = 1.0 / lam
+    hB = (n[0] * il, n[1] * il, n[2] * il)
+    k = hB[0] * b1h[0] + hB[1] * b1h[1] + hB[2] * b1h[2]
+    u = (b1h[0] - k * hB[0], b1h[1] - k * hB[1], b1h[2] - k * hB[2])
+    n1 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+    if n1 < 0.5:
+        k = hB[0] * b2h[0] + hB[1] * b2h[1] + hB[2] * b2h[2]
+        v = (b2h[0] - k * hB[0], b2h[1] - k * hB[1], b2h[2] - k * hB[2])
+        u = (v[1] * hB[2] - v[2] * hB[1], v[2] * hB[0] - v[0] * hB[2],
+             v[0] * hB[1] - v[1] * hB[0])
+        n1 = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+    n1 = 1.0 / math.sqrt(n1)
+    b1B = (u[0] * n1, u[1] * n1, u[2] * n1)
+    b2B = (hB[1] * b1B[2] - hB[2] * b1B[1], hB[2] * b1B[0] - hB[0] * b1B[2],
+           hB[0] * b1B[1] - hB[1] * b1B[0])
+    cB1 = (b1B[0] * dB[0] + b1B[1] * dB[1] + b1B[2] * dB[2]) * il
+    cB2 = (b2B[0] * dB[0] + b2B[1] * dB[1] + b2B[2] * dB[2]) * il
+    # b^T dn_j and b^T dd_j for b in (b1B, b2B, hB); xb = b x tau
+    dn, dd = [], []
+    for b in (b1B, b2B, hB):
+        xb = (b[1] * t2 - b[2] * t1, b[2] * t0 - b[0] * t2, b[0] * t1 - b[1] * t0)
+        xh = xb[0] * hh[0] + xb[1] * hh[1] + xb[2] * hh[2]
+        x1 = xb[0] * b1h[0] + xb[1] * b1h[1] + xb[2] * b1h[2]
+        x2 = xb[0] * b2h[0] + xb[1] * b2h[1] + xb[2] * b2h[2]
+        bh = b[0] * hh[0] + b[1] * hh[1] + b[2] * hh[2]
+        b1 = b[0] * b1h[0] + b[1] * b1h[1] + b[2] * b1h[2]
+        b2 = b[0] * b2h[0] + b[1] * b2h[1] + b[2] * b2h[2]
+        dn.append((-b2 - c2 * xh, b1 + c1 * xh, -x1, -x2))
+        dd.append((c2 * bh, -c1 * bh, b1, b2))
+    F = [tuple(-a * il for a in dn[1]), tuple(a * il for a in dn[0]),
+         tuple((p - cB1 * q) * il for p, q in zip(dd[0], dn[2])),
+         tuple((p - cB2 * q) * il for p, q in zip(dd[1], dn[2]))]
+    P = s[P0:P0 + 16]
+    # FP (4x4), then FP F^T
+    FP = [[f[0] * P[j] + f[1] * P[4 + j] + f[2] * P[8 + j] + f[3] * P[12 + j] for j in range(4)]
+          for f in F]
+    Pn = [0.0] * 16
+    for i in range(4):
+        a = FP[i]
+        for j in range(i, 4):
+            f = F[j]
+            v = a[0] * f[0] + a[1] * f[1] + a[2] * f[2] + a[3] * f[3]
+            Pn[4 * i + j] = Pn[4 * j + i] = v
+    if factors:
+        def cr(a, b):
+            return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0])
+        y1, y2, yh = cr(b1B, dB), cr(b2B, dB), cr(hB, dB)
+        for var, m in factors:
+            mr0, mr1, mr2, mw0, mw1, mw2 = m
+            e1 = y1[0] * mr0 + y1[1] * mr1 + y1[2] * mr2
+            e2 = y2[0] * mr0 + y2[1] * mr1 + y2[2] * mr2
+            eh = yh[0] * mr0 + yh[1] * mr1 + yh[2] * mr2
+            w1 = y1[0] * mw0 + y1[1] * mw1 + y1[2] * mw2
+            w2 = y2[0] * mw0 + y2[1] * mw1 + y2[2] * mw2
+            g = (-e2 * il - (b1B[0] * mw0 + b1B[1] * mw1 + b1B[2] * mw2),
+                 e1 * il - (b2B[0] * mw0 + b2B[1] * mw1 + b2B[2] * mw2),
+                 (w1 - cB1 * eh) * il, (w2 - cB2 * eh) * il)
+            for i in range(4):
+                vi = var * g[i]
+                for j in range(i, 4):
+                    Pn[4 * i + j] += vi * g[j]
+                    if j != i:
+                        Pn[4 * j + i] = Pn[4 * i + j]
+    s[0:11] = (*hB, *b1B, *b2B, cB1, cB2)
+    s[P0:P0 + 16] = Pn
+    return True
+
+
+def update(s, hm, var_h):
+    """Kalman update of state ``s`` (in place) with a measured unit normal hm.
+
+    Returns (innovation angle (rad), normalised innovation squared). The measurement noise is
+    var_h I_2 on the tangent residual.
+    """
+    m0, m1, m2 = hm
+    mu1 = s[0] * m0 + s[1] * m1 + s[2] * m2
+    mu2 = s[3] * m0 + s[4] * m1 + s[5] * m2
+    mu3 = s[6] * m0 + s[7] * m1 + s[8] * m2
+    if mu1 < 0:
+        a, ra, rb = -mu1, -mu2, -mu3
+    else:
+        a, ra, rb = mu1, mu2, mu3
+    P = s[P0:P0 + 16]
+    # W = P H^T = a [P[:, 1], -P[:, 0]]
+    W = [(a * P[4 * i + 1], -a * P[4 * i]) for i in range(4)]
+    S00 = a * W[1][0] + var_h
+    S01 = a * W[1][1]
+    S10 = -a * W[0][0]
+    S11 = -a * W[0][1] + var_h
+    det = S00 * S11 - S01 * S10
+    i00, i01, i10, i11 = S11 / det, -S01 / det, -S10 / det, S00 / det
+    K = [(w0 * i00 + w1 * i10, w0 * i01 + w1 * i11) for w0, w1 in W]
+    dl = [k0 * ra + k1 * rb for k0, k1 in K]
+    for i in range(4):
+        k0, k1 = K[i]
+        w0, w1 = W[i]
+        for j in range(i, 4):
+            v = P[4 * i + j] - 0.5 * (k0 * W[j][0] + k1 * W[j][1] + K[j][0] * w0 + K[j][1] * w1)
+            P[4 * i + j] = P[4 * j + i] = v
+    # retract: Q <- Q Exp([0, dl0, dl1]), c <- c + dl[2:]
+    d0, d1 = dl[0], dl[1]
+    th2 = d0 * d0 + d1 * d1
+    if th2 < 1e-16:
+        A, B = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        A, B = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    E00, E10, E20 = 1.0 - B * th2, A * d1, -A * d0
+    E01, E11, E21 = -A * d1, 1.0 - B * d1 * d1, B * d0 * d1
+    E02, E12, E22 = A * d0, B * d0 * d1, 1.0 - B * d0 * d0
+    h, b1, b2 = s[0:3], s[3:6], s[6:9]
+    s[0:9] = ([E00 * h[i] + E10 * b1[i] + E20 * b2[i] for i in range(3)]
+              + [E01 * h[i] + E11 * b1[i] + E21 * b2[i] for i in range(3)]
+              + [E02 * h[i] + E12 * b1[i] + E22 * b2[i] for i in range(3)])
+    s[9] += dl[2]
+    s[10] += dl[3]
+    s[P0:P0 + 16] = P
+    nis = ra * (i00 * ra + i01 * rb) + rb * (i10 * ra + i11 * rb)
+    return math.atan2(math.hypot(ra, rb), a), nis
+
+
+def finite(s):
+    """Return True if every entry of the state is finite."""
+    return math.isfinite(sum(s))
