@@ -51,7 +51,7 @@ import math
 import numpy as np
 
 from .extrinsic import Extrinsic
-from .geometry import check_finite, skew
+from .geometry import check_finite, check_vec3, skew
 
 _I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
@@ -176,8 +176,8 @@ class DeadReckoner:
             ok = False
         if not ok:           # the numpy checks name the problem
             t = float(check_finite('odometry stamp', t))
-            v = check_finite('odometry linear velocity', v_base).reshape(3).tolist()
-            w = check_finite('odometry angular velocity', w_base).reshape(3).tolist()
+            v = check_vec3('odometry linear velocity', v_base).reshape(3).tolist()
+            w = check_vec3('odometry angular velocity', w_base).reshape(3).tolist()
         ts = self._t
         if ts and t <= ts[-1]:
             raise ValueError(f'odometry stamp {t:.6f} not after the previous one '

@@ -176,7 +176,7 @@ def transform(Q, c, R, t, jacobian=True):
     Returns (Q_B, c_B) and, with ``jacobian``, J (..., 4, 10): d(delta_B) / d(delta_A, eps),
     eps = (eps_rho, eps_omega) the right perturbation of the pose. n_B = R^T (h - t x chi),
     d_B = R^T chi, h_B = n_B / |n_B|, chi_B = d_B / |n_B|; B's basis b1 is the projection of
-    R^T b1 orthogonal to h_B (of R^T b2 rotated, if that is the longer). Raises ValueError
+    R^T b1 orthogonal to h_B (of R^T b2, turned, if |that|^2 < 1/2). Raises ValueError
     if the line passes through camera B's centre (|n_B| ~ 0).
     """
     R = np.asarray(R, float)
@@ -196,7 +196,9 @@ def transform(Q, c, R, t, jacobian=True):
     u1 = b1h - h_B * _dot(h_B, b1h)[..., None]
     u2 = _cross(b2h - h_B * _dot(h_B, b2h)[..., None], h_B)
     n1, n2 = np.linalg.norm(u1, axis=-1), np.linalg.norm(u2, axis=-1)
-    b1B = np.where((n1 >= n2)[..., None], u1 / n1[..., None], u2 / n2[..., None])
+    first = n1 * n1 >= 0.5          # |u1|^2 + |u2|^2 >= 1: one of them is long enough
+    b1B = np.where(first[..., None], u1 / np.where(first, n1, 1.0)[..., None],
+                   u2 / np.where(first, 1.0, n2)[..., None])
     b2B = _cross(h_B, b1B)
     Q_B = np.stack([h_B, b1B, b2B], -1)
     c_B = np.stack([_dot(b1B, chi_B), _dot(b2B, chi_B)], -1)
