@@ -66,11 +66,13 @@ def linear_line(R, t, h):
     _, s, Vt = np.linalg.svd(A.T @ A)
     x = Vt[-1]
     n, d = x[:3], x[3:]
+    if not (np.linalg.norm(n) > 1e-9 and np.linalg.norm(d) > 1e-9) or s[-2] <= 0:
+        return None
     for _ in range(5):
         e = n @ d
         n, d = n - 0.5 * e / (d @ d) * d, d - 0.5 * e / (n @ n) * n
-    nn, nd = np.linalg.norm(n), np.linalg.norm(d)
-    if not (nn > 1e-9 * max(nd, 1e-300) and np.isfinite(nn) and np.isfinite(nd)) or s[-2] <= 0:
+    nn = np.linalg.norm(n)
+    if not (nn > 1e-9 and np.all(np.isfinite(x))):
         return None
     h0 = n / nn
     chi = d / nn
