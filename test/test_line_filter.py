@@ -275,3 +275,17 @@ def test_noisy_nees_is_honest(noisy):
     assert 2.0 <= N.mean() <= 8.0, N.mean()
     for bag, (_, _, n) in noisy.items():
         assert 2.0 <= n.mean() <= 8.0, (bag, n.mean())
+
+
+def test_rotation_about_the_camera_centre_keeps_the_prior_uncertainty():
+    """Rotation in place with the camera on the axis: no parallax, nothing to learn but h."""
+    from active_sfm_lines.core.extrinsic import Extrinsic
+    run = passive_run('rotation', duration=4.0, seed=5, odom_noise=0.02, normal_noise=5e-4,
+                      extrinsic=Extrinsic())
+    f = LineFilter(run.extrinsic)
+    outs = run.feed(f)
+    o = outs[-1]
+    assert not any(x['reset'].any() for x in outs[1:])
+    assert np.all(np.isfinite(o['cov'])) and np.all(o['std_max'] > 0.5 * f.prior_chi)
+    _, _, d, l, h = run.truth[-1]
+    assert np.all(np.arccos(np.minimum(1, np.abs(np.sum(o['h'] * h, -1)))) < 3e-3)

@@ -51,6 +51,7 @@ import math
 import numpy as np
 
 from . import line_kernels as lk
+from .line_kernels import P0
 from . import line_model as lm
 from .dead_reckoning import DeadReckoner, _mtv, relative
 from .extrinsic import Extrinsic
@@ -210,21 +211,26 @@ class LineFilter:
         ids = np.asarray(ids).reshape(-1)
         if ids.dtype.kind not in 'iu':
             raise ValueError('ids must be integers')
-        h = check_finite('normals', h)
+        h = np.asarray(h, float)
         if h.size != 3 * len(ids):
             raise ValueError(f'{len(ids)} ids but normals of shape {h.shape}')
-        h = h.reshape(-1, 3)
+        hl = h.reshape(-1, 3).tolist()
         idl = ids.tolist()
         if len(set(idl)) != len(idl):
             raise ValueError('duplicate ids in one normals message')
-        nrm = np.sqrt(np.einsum('ij,ij->i', h, h))
-        if np.any(np.abs(nrm - 1) > 1e-3):
-            raise ValueError('normals must be unit vectors (|h| = 1 within 1e-3), got norms '
-                             f'{np.round(nrm, 6).tolist()}')
+        for k, (x, y, z) in enumerate(hl):
+            q = x * x + y * y + z * z          # NaN and Inf fail both tests
+            if not abs(q - 1.0) <= 2e-3:
+                if not math.isfinite(q):
+                    raise ValueError('normals contains non-finite values (NaN or Inf)')
+                if abs(math.sqrt(q) - 1.0) > 1e-3:
+                    raise ValueError('normals must be unit vectors (|h| = 1 within 1e-3), got '
+                                     f'norm {math.sqrt(q):.6g} for id {idl[k]}')
+            q = 1.0 / math.sqrt(q)
+            hl[k] = [x * q, y * q, z * q]
         if self.t_normals is not None and t <= self.t_normals:
             raise ValueError(f'normals stamp {t:.6f} not after the previous one '
                              f'{self.t_normals:.6f} (duplicate or out of order): dropped')
-        hl = (h / nrm[:, None]).tolist()
         self.t_normals = t
         if self._t and t - min(self._t) > self.id_timeout:
             self._drop_unseen(t)
@@ -263,7 +269,7 @@ class LineFilter:
             else:
                 self._t[rows[j]] = t
                 self._pose[rows[j]] = T1
-        out = self.estimates(rows, h)
+        out = self.estimates(rows, hl)
         out.update(ids=ids.astype(np.uint32), innovation=np.array(innovation),
                    nis=np.array(nis), new=np.array(new, bool), reset=np.array(reset, bool))
         return out
@@ -307,36 +313,38 @@ class LineFilter:
         """
         rows = list(range(self.n_lines)) if rows is None else list(rows)
         href = None if h_ref is None else np.asarray(h_ref, float).reshape(-1, 3).tolist()
-        D, L, H, C, SL, PP = [], [], [], [], [], []
+        flat, PP = [], []
+        chi_min = lm.CHI_MIN
         for k, r in enumerate(rows):
             s = self._s[r]
             c1, c2 = s[9], s[10]
-            h = s[0:3]
-            chi = [c1 * s[3 + i] + c2 * s[6 + i] for i in range(3)]
-            if href is not None and sum(a * b for a, b in zip(h, href[k])) < 0:
-                h = [-x for x in h]
-                chi = [-x for x in chi]
-            nc = math.sqrt(chi[0] * chi[0] + chi[1] * chi[1] + chi[2] * chi[2])
-            if nc < lm.CHI_MIN:            # a line at infinity: reported at 1 / CHI_MIN
-                sg = 1.0 if h[0] * s[0] + h[1] * s[1] + h[2] * s[2] >= 0 else -1.0
-                chi = [sg * lm.CHI_MIN * x for x in s[3:6]]
-                nc = lm.CHI_MIN
-            P = s[lk.P0:]
-            cn = max(math.hypot(c1, c2), lm.CHI_MIN)
+            h0, h1, h2 = s[0], s[1], s[2]
+            x = c1 * s[3] + c2 * s[6]
+            y = c1 * s[4] + c2 * s[7]
+            z = c1 * s[5] + c2 * s[8]
+            if href is not None:
+                a = href[k]
+                if h0 * a[0] + h1 * a[1] + h2 * a[2] < 0:
+                    h0, h1, h2, x, y, z = -h0, -h1, -h2, -x, -y, -z
+            nc = math.sqrt(x * x + y * y + z * z)
+            if nc < chi_min:             # a line at infinity: reported at 1 / CHI_MIN
+                sg = chi_min if h0 * s[0] + h1 * s[1] + h2 * s[2] >= 0 else -chi_min
+                x, y, z, nc = sg * s[3], sg * s[4], sg * s[5], chi_min
+            P = s[P0:]
+            cn = max(math.hypot(c1, c2), chi_min)
             u1, u2 = c1 / cn, c2 / cn
             var = u1 * u1 * P[10] + 2.0 * u1 * u2 * P[11] + u2 * u2 * P[15]
             l = 1.0 / nc
-            D.append([x / nc for x in chi])
-            L.append(l)
-            H.append(h)
-            C.append(chi)
-            SL.append(l * l * math.sqrt(max(var, 0.0)))
+            flat.append((x * l, y * l, z * l, l, h0, h1, h2, x, y, z,
+                         l * l * math.sqrt(var if var > 0 else 0.0)))
             PP.append(P)
+        A = np.array(flat).reshape(-1, 11)
         P = np.array(PP).reshape(-1, 4, 4)
-        ev = np.maximum(np.linalg.eigvalsh(P), 1e-300)
-        return {'d': np.array(D).reshape(-1, 3), 'l': np.array(L), 'h': np.array(H).reshape(-1, 3),
-                'chi': np.array(C).reshape(-1, 3), 'cov': P, 'std_max': np.sqrt(ev[:, -1]),
-                'info_eig': 1.0 / ev[:, ::-1], 'sigma_l': np.array(SL)}
+        ev = np.linalg.eigvalsh(P)
+        np.maximum(ev, 1e-300, out=ev)
+        return {'d': A[:, 0:3], 'l': A[:, 3], 'h': A[:, 4:7], 'chi': A[:, 7:10], 'cov': P,
+                'std_max': np.sqrt(ev[:, -1]), 'info_eig': 1.0 / ev[:, ::-1],
+                'sigma_l': A[:, 10]}
 
     def _drop_unseen(self, t):
         keep = [t - tl <= self.id_timeout for tl in self._t]

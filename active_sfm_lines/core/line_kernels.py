@@ -100,41 +100,58 @@ def propagate(s, R, tau, factors):
         b2 = b[0] * b2h[0] + b[1] * b2h[1] + b[2] * b2h[2]
         dn.append((-b2 - c2 * xh, b1 + c1 * xh, -x1, -x2))
         dd.append((c2 * bh, -c1 * bh, b1, b2))
-    F = [tuple(-a * il for a in dn[1]), tuple(a * il for a in dn[0]),
+    F = (tuple(-a * il for a in dn[1]), tuple(a * il for a in dn[0]),
          tuple((p - cB1 * q) * il for p, q in zip(dd[0], dn[2])),
-         tuple((p - cB2 * q) * il for p, q in zip(dd[1], dn[2]))]
-    P = s[P0:P0 + 16]
-    # FP (4x4), then FP F^T
-    FP = [[f[0] * P[j] + f[1] * P[4 + j] + f[2] * P[8 + j] + f[3] * P[12 + j] for j in range(4)]
-          for f in F]
-    Pn = [0.0] * 16
-    for i in range(4):
-        a = FP[i]
-        for j in range(i, 4):
-            f = F[j]
-            v = a[0] * f[0] + a[1] * f[1] + a[2] * f[2] + a[3] * f[3]
-            Pn[4 * i + j] = Pn[4 * j + i] = v
+         tuple((p - cB2 * q) * il for p, q in zip(dd[1], dn[2])))
+    # F P F^T on the upper triangle (P symmetric)
+    p00, p01, p02, p03, _, p11, p12, p13, _, _, p22, p23, _, _, _, p33 = s[P0:P0 + 16]
+    A = []
+    for f0, f1, f2, f3 in F:
+        A.append((f0 * p00 + f1 * p01 + f2 * p02 + f3 * p03,
+                  f0 * p01 + f1 * p11 + f2 * p12 + f3 * p13,
+                  f0 * p02 + f1 * p12 + f2 * p22 + f3 * p23,
+                  f0 * p03 + f1 * p13 + f2 * p23 + f3 * p33))
+    (a0, a1, a2, a3), (b0, b1, b2, b3), (e0, e1, e2, e3), (g0, g1, g2, g3) = A
+    (f00, f01, f02, f03), (f10, f11, f12, f13), (f20, f21, f22, f23), (f30, f31, f32, f33) = F
+    q00 = a0 * f00 + a1 * f01 + a2 * f02 + a3 * f03
+    q01 = a0 * f10 + a1 * f11 + a2 * f12 + a3 * f13
+    q02 = a0 * f20 + a1 * f21 + a2 * f22 + a3 * f23
+    q03 = a0 * f30 + a1 * f31 + a2 * f32 + a3 * f33
+    q11 = b0 * f10 + b1 * f11 + b2 * f12 + b3 * f13
+    q12 = b0 * f20 + b1 * f21 + b2 * f22 + b3 * f23
+    q13 = b0 * f30 + b1 * f31 + b2 * f32 + b3 * f33
+    q22 = e0 * f20 + e1 * f21 + e2 * f22 + e3 * f23
+    q23 = e0 * f30 + e1 * f31 + e2 * f32 + e3 * f33
+    q33 = g0 * f30 + g1 * f31 + g2 * f32 + g3 * f33
     if factors:
-        def cr(a, b):
-            return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                    a[0] * b[1] - a[1] * b[0])
-        y1, y2, yh = cr(b1B, dB), cr(b2B, dB), cr(hB, dB)
-        for var, m in factors:
-            mr0, mr1, mr2, mw0, mw1, mw2 = m
+        y1 = (b1B[1] * dB[2] - b1B[2] * dB[1], b1B[2] * dB[0] - b1B[0] * dB[2],
+              b1B[0] * dB[1] - b1B[1] * dB[0])
+        y2 = (b2B[1] * dB[2] - b2B[2] * dB[1], b2B[2] * dB[0] - b2B[0] * dB[2],
+              b2B[0] * dB[1] - b2B[1] * dB[0])
+        yh = (hB[1] * dB[2] - hB[2] * dB[1], hB[2] * dB[0] - hB[0] * dB[2],
+              hB[0] * dB[1] - hB[1] * dB[0])
+        for var, (mr0, mr1, mr2, mw0, mw1, mw2) in factors:
             e1 = y1[0] * mr0 + y1[1] * mr1 + y1[2] * mr2
             e2 = y2[0] * mr0 + y2[1] * mr1 + y2[2] * mr2
             eh = yh[0] * mr0 + yh[1] * mr1 + yh[2] * mr2
             w1 = y1[0] * mw0 + y1[1] * mw1 + y1[2] * mw2
             w2 = y2[0] * mw0 + y2[1] * mw1 + y2[2] * mw2
-            g = (-e2 * il - (b1B[0] * mw0 + b1B[1] * mw1 + b1B[2] * mw2),
-                 e1 * il - (b2B[0] * mw0 + b2B[1] * mw1 + b2B[2] * mw2),
-                 (w1 - cB1 * eh) * il, (w2 - cB2 * eh) * il)
-            for i in range(4):
-                vi = var * g[i]
-                for j in range(i, 4):
-                    Pn[4 * i + j] += vi * g[j]
-                    if j != i:
-                        Pn[4 * j + i] = Pn[4 * i + j]
+            g0 = -e2 * il - (b1B[0] * mw0 + b1B[1] * mw1 + b1B[2] * mw2)
+            g1 = e1 * il - (b2B[0] * mw0 + b2B[1] * mw1 + b2B[2] * mw2)
+            g2 = (w1 - cB1 * eh) * il
+            g3 = (w2 - cB2 * eh) * il
+            v0, v1, v2, v3 = var * g0, var * g1, var * g2, var * g3
+            q00 += v0 * g0
+            q01 += v0 * g1
+            q02 += v0 * g2
+            q03 += v0 * g3
+            q11 += v1 * g1
+            q12 += v1 * g2
+            q13 += v1 * g3
+            q22 += v2 * g2
+            q23 += v2 * g3
+            q33 += v3 * g3
+    Pn = (q00, q01, q02, q03, q01, q11, q12, q13, q02, q12, q22, q23, q03, q13, q23, q33)
     s[0:11] = (*hB, *b1B, *b2B, cB1, cB2)
     s[P0:P0 + 16] = Pn
     return True
