@@ -55,6 +55,9 @@ def test_poses_integrate_the_interpolated_twist_exactly():
         dr.pose(1.1, hold=0.05)
     with pytest.raises(ValueError, match='no odometry'):
         dr.pose(-0.01)
+    for t in (0.33, 1.0, 1.03):
+        nu, om = buf.at(t, hold=0.05)
+        assert np.allclose(dr.twist_at(t, hold=0.05), np.r_[-nu, -om])
     assert dr.max_hole(0.1, 0.5) == pytest.approx(0.02)
     assert dr.max_hole(0.9, 1.04) == pytest.approx(0.04)
 

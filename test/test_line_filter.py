@@ -11,9 +11,11 @@ bench/accept_filter.py; here the noisy criteria use seeds 0..9 and the NEES thos
 import numpy as np
 import pytest
 
+from active_sfm_lines.core import dynamics as dyn
 from active_sfm_lines.core import line_kernels as lk
 from active_sfm_lines.core import line_model as lm
 from active_sfm_lines.core.batch import fit_bag
+from active_sfm_lines.core.dynamics import paper_twist
 from active_sfm_lines.core.geometry import line_error, line_from_point_direction, se3_exp
 from active_sfm_lines.core.line_filter import LineFilter, nees
 from active_sfm_lines.sim.passive import MOTIONS, passive_run
@@ -154,6 +156,15 @@ def test_outputs_layout():
     assert np.allclose(np.sum(o['d'] * o['h'], -1), 0, atol=1e-12)
     assert np.allclose(np.linalg.norm(o['d'], axis=-1), 1)
     assert np.all(o['sigma_l'] > 0)
+    # the observer bank's status keys, same quantities
+    r = f.add_normals(t + 1 / 30, ids, h)
+    assert not r['failed'].any() and np.array_equal(r['converged'],
+                                                    r['std_max'] <= f.converged_std)
+    v = np.array(f.reckoner.twist_at(t + 1 / 30, f.odom_hold))
+    nu, _ = paper_twist(v[:3], v[3:])
+    Om = dyn.omega_matrix(nu, r['h'], dyn.eliminated_index(r['h']))
+    assert np.allclose(r['sigma2'], np.linalg.eigvalsh(Om @ np.swapaxes(Om, -1, -2)),
+                       rtol=1e-9, atol=1e-15)
 
 
 def test_held_measurements_are_reapplied_with_the_interpolated_pose():

@@ -218,6 +218,17 @@ class DeadReckoner:
             om = magnus_step(a, tuple(p + s * (q - p) for p, q in zip(a, b)), h)
         return compose(self._T[i], se3_exp_floats(om[:3], om[3:]))
 
+    def twist_at(self, t, hold=0.0):
+        """Interpolated true camera twist (v, w) at t as 6 floats; ValueError if uncovered."""
+        ts = self._t
+        if not ts or t < ts[0] or t > ts[-1] + hold:
+            raise ValueError(f'no odometry around stamp {t:.6f}')
+        i = bisect.bisect_right(ts, t) - 1
+        if i == len(ts) - 1:
+            return self._xi[i]
+        s = (t - ts[i]) / (ts[i + 1] - ts[i])
+        return tuple(p + s * (q - p) for p, q in zip(self._xi[i], self._xi[i + 1]))
+
     def max_hole(self, t0, t1):
         """Longest time between consecutive samples that bracket [t0, t1] (inf if uncovered).
 

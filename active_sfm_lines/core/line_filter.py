@@ -63,13 +63,13 @@ class LineFilter:
 
     def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
                  prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
-                 buffer_duration=5.0):
+                 buffer_duration=5.0, converged_std=0.01):
         """Create an empty filter; parameters as in the module docstring and :meth:`set_params`."""
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.reckoner = DeadReckoner(self.extrinsic, buffer_duration)
         self.set_params(noise_h=noise_h, noise_twist=noise_twist, initial_depth=initial_depth,
                         prior_chi=prior_chi, id_timeout=id_timeout, max_gap=max_gap,
-                        odom_hold=odom_hold)
+                        odom_hold=odom_hold, converged_std=converged_std)
         self._ids = []          # id of each row
         self._s = []            # per row: line_kernels state (chart and covariance)
         self._t = []            # stamp of each row's state
@@ -80,17 +80,18 @@ class LineFilter:
         self.resets = 0
 
     def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
-                   id_timeout=None, max_gap=None, odom_hold=None):
+                   id_timeout=None, max_gap=None, odom_hold=None, converged_std=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
 
         ``noise_h`` (rad, > 0): std of the normals per tangent axis; ``noise_twist`` (>= 0):
         relative std of each odometry twist component; ``initial_depth`` (m, > 0);
         ``prior_chi`` (1/m, > 0; default 1 / initial_depth, following it until set);
-        ``id_timeout``, ``max_gap`` (s, > 0); ``odom_hold`` (s, >= 0). New values apply
+        ``id_timeout``, ``max_gap`` (s, > 0); ``odom_hold`` (s, >= 0); ``converged_std``
+        (> 0): a line is reported converged when std_max is at most this. New values apply
         from the next message on (priors: to lines started or reset after the change).
         """
         pos = {'noise_h': noise_h, 'initial_depth': initial_depth, 'prior_chi': prior_chi,
-               'id_timeout': id_timeout, 'max_gap': max_gap}
+               'id_timeout': id_timeout, 'max_gap': max_gap, 'converged_std': converged_std}
         nonneg = {'noise_twist': noise_twist, 'odom_hold': odom_hold}
         for name, v in pos.items():
             if v is not None and not (np.isfinite(v) and v > 0):
@@ -203,7 +204,10 @@ class LineFilter:
         cov^-1 (ascending), ``sigma_l`` (N,) the std of the depth l (m, first order),
         ``innovation`` (N,) the angle (rad) between the measured and the predicted normal,
         ``nis`` (N,) the normalised innovation squared (chi-square with 2 dof when the model
-        holds), ``new`` and ``reset`` (N,) bool. Raises ValueError (state unchanged) for a
+        holds), ``new`` and ``reset`` (N,) bool, and for the estimator's status the keys the
+        observer bank also returns: ``sigma2`` (N, 2) the eigenvalues of Omega Omega^T at t,
+        ``converged`` (std_max <= converged_std) and ``failed`` (always False: a failing
+        line is restarted and flagged in ``reset``). Raises ValueError (state unchanged) for a
         stamp that is not newer than the previous message and for non-finite, non-unit or
         duplicate input.
         """
@@ -271,8 +275,26 @@ class LineFilter:
                 self._pose[rows[j]] = T1
         out = self.estimates(rows, hl)
         out.update(ids=ids.astype(np.uint32), innovation=np.array(innovation),
-                   nis=np.array(nis), new=np.array(new, bool), reset=np.array(reset, bool))
+                   nis=np.array(nis), new=np.array(new, bool), reset=np.array(reset, bool),
+                   converged=out['std_max'] <= self.converged_std,
+                   failed=np.zeros(n, bool), sigma2=self._sigma2(t, out['h']))
         return out
+
+    def _sigma2(self, t, h):
+        """Eigenvalues of Omega Omega^T (eq. omega) at stamp t, as the observer reports them.
+
+        Closed form (kernels): (nu^T h)^2 and (nu^T h)^2 / h_k^2, h_k the largest |h_i|;
+        zeros without odometry.
+        """
+        try:
+            x = self.reckoner.twist_at(t, self.odom_hold)
+        except ValueError:
+            return np.zeros((len(h), 2))
+        out = []
+        for a, b, c in h.tolist():
+            s = (x[0] * a + x[1] * b + x[2] * c) ** 2          # nu = -v: the square is the same
+            out.append((s, s / max(a * a, b * b, c * c)))
+        return np.array(out).reshape(-1, 2)
 
     def _advance(self, rows, hs, t0, t1, T0, T1):
         """Propagate rows (sharing t0 and T0) to t1 and update them with normals hs.
