@@ -107,3 +107,6 @@ def test_fit_bag_on_a_simulated_run():
         f = b.final()
         assert f['t'] == run.normals[-1][0] and np.isfinite(f['std_max'])
     assert not fit_bag(odom, normals[:4], Extrinsic(), min_views=10)
+    rows = [(t, *v, *w) for t, v, w in odom]                # the replay's odometry rows
+    again = fit_bag(rows, normals, run.extrinsic, min_views=5)
+    assert all(np.allclose(again[i].d, fits[i].d) for i in fits)

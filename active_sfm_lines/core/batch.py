@@ -221,8 +221,9 @@ def fit_bag(odom, normals, extrinsic=None, noise_h=5e-4, loss='l2', loss_scale=3
             initial_depth=1.0, odom_hold=0.05, min_views=10, max_iter=100):
     """Fit every line of a bag's streams at once; returns ``{id: BatchLine}``.
 
-    ``odom``: (t (M,), v_base (M, 3), w_base (M, 3)) of base_link, or an iterable of
-    (t, v, w); ``normals``: iterable of (t, ids (N,), h (N, 3)) messages. Odometry is
+    ``odom``: (t (M,), v_base (M, 3), w_base (M, 3)) of base_link, an iterable of
+    (t, v, w), or rows (t, vx, vy, vz, wx, wy, wz) (the replay's ``ReplayResult.odom``);
+    ``normals``: iterable of (t, ids (N,), h (N, 3)) messages. Odometry is
     integrated by :class:`DeadReckoner` (the estimator's interpolation, held ``odom_hold`` s
     past the newest sample); normals without a pose (before the first odometry or past the
     hold) are left out, as are odometry samples the reckoner rejects (not newer). Lines seen
@@ -231,6 +232,10 @@ def fit_bag(odom, normals, extrinsic=None, noise_h=5e-4, loss='l2', loss_scale=3
     rk = DeadReckoner(extrinsic if extrinsic is not None else Extrinsic(), duration=1e12)
     if isinstance(odom, tuple) and len(odom) == 3 and np.ndim(odom[0]) == 1:
         odom = zip(*odom)
+    elif isinstance(odom, np.ndarray) or (isinstance(odom, list) and odom
+                                          and len(odom[0]) == 7):
+        a = np.asarray(odom, float).reshape(-1, 7)      # rows (t, vx, vy, vz, wx, wy, wz)
+        odom = zip(a[:, 0], a[:, 1:4], a[:, 4:7])
     for t, v, w in odom:
         try:
             rk.add(t, v, w)
