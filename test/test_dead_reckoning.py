@@ -129,3 +129,18 @@ def test_pose_noise_adds_up_and_matches_monte_carlo():
 def _skew(v):
     x, y, z = v
     return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+
+
+def test_a_short_buffer_keeps_the_pose_chain():
+    long_, short = DeadReckoner(duration=100.0), DeadReckoner(duration=0.1)
+    for t in list(np.arange(0.0, 1.0, 0.02)) + [3.0, 3.02]:     # and a gap longer than 0.1 s
+        long_.add(t, *_odom(t))
+        short.add(t, *_odom(t))
+    assert len(short) <= 7
+    for t in (2.99, 3.01):
+        if t < 3.0:
+            with pytest.raises(ValueError):
+                short.pose(t)
+        else:
+            assert np.allclose(as_arrays(short.pose(t))[0], as_arrays(long_.pose(t))[0])
+            assert np.allclose(as_arrays(short.pose(t))[1], as_arrays(long_.pose(t))[1])

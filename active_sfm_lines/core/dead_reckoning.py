@@ -189,8 +189,8 @@ class DeadReckoner:
             T = compose(self._T[-1], (dR, dp))
         else:
             T = (_I9, (0.0, 0.0, 0.0))
-        i = bisect.bisect_left(ts, t - self.duration)
-        if i and i < len(ts):
+        i = min(bisect.bisect_left(ts, t - self.duration), len(ts) - 1)   # keep the newest
+        if i > 0:
             del ts[:i], self._xi[:i], self._T[:i], self._var[:i]
         ts.append(t)
         self._xi.append(xi)

@@ -29,7 +29,12 @@ Model
   ``prior_chi`` (1/m, default 1 / initial_depth) on each tangent component of chi: any
   direction in the plane and depths from about initial_depth / 2 to infinity within one
   sigma.
-* Chart updates: delta = K r, (Q, c) <- retract(Q, c, delta), Joseph-form covariance update.
+* Chart updates: delta = K r, (Q, c) <- retract(Q, c, delta), P <- P - K S K^T.
+* Held poses: a normals message whose stamp is past the newest odometry sample is processed
+  at once with the held twist (for its outputs), and re-applied from the line's previous
+  state with the interpolated pose when the odometry covering it arrives
+  (:meth:`LineFilter.add_odom`): the pose error of holding (1/2 a dt^2, about 1e-5 rad at
+  30/50 Hz) would otherwise be read as parallax.
 
 Resets: an interval longer than ``max_gap``, odometry that does not cover it (a hole longer
 than max_gap, or no pose at either end), or a propagation that fails (the estimated line
@@ -43,7 +48,9 @@ shared by all lines of a camera; each line's filter treats it as its own), and e
 twist-noise covariance in the camera frame at t1.
 
 Per message cost: one pose query, one pose-noise covariance per group of lines sharing their
-previous stamp, then vectorised numpy over the lines of the message (bench/bench_filter.py).
+previous stamp, then per line the scalar kernels of :mod:`line_kernels` (the numpy
+:mod:`line_model` is their reference), and one batched eigvalsh for the outputs
+(bench/bench_filter.py).
 """
 
 import math
@@ -160,7 +167,9 @@ class LineFilter:
                 T0 = self._pend[rows[0]][2]
                 for r in rows:
                     self._s[r][:] = self._pend[r][0]
+                n_resets = self.resets           # counted when the message came
                 self._advance(rows, [self._pend[r][4] for r in rows], t0, t1, T0, T1)
+                self.resets = n_resets
                 self.redone += len(rows)
             for r in rows:
                 self._pend[r] = None
