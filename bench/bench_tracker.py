@@ -16,8 +16,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
+from active_sfm_lines.vision.detect import SegmentDetector  # noqa: E402
 from active_sfm_lines.vision.render import demo_sequence, render_lines  # noqa: E402
-from active_sfm_lines.vision.tracker import LineTracker, SegmentDetector  # noqa: E402
+from active_sfm_lines.vision.tracker import LineTracker  # noqa: E402
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 D_BARREL = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])

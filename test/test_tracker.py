@@ -8,8 +8,9 @@ from active_sfm_lines.vision.render import (demo_sequence, project_points, rende
                                             true_normals)
 from active_sfm_lines.core.supervisor import Controller
 from active_sfm_lines.sim.world import CameraModel, Occluder, SimWorld
-from active_sfm_lines.vision.tracker import (Camera, LineTracker, MovingEdgeLine,
-                                             normal_from_points, TrackerParams)
+from active_sfm_lines.vision.camera import Camera
+from active_sfm_lines.vision.fit import normal_from_points
+from active_sfm_lines.vision.tracker import LineTracker, MovingEdgeLine, TrackerParams
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 D_BARREL = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])

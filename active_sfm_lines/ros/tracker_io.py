@@ -10,7 +10,8 @@ import numpy as np
 from std_msgs.msg import Header
 
 from . import msgs
-from ..vision.tracker import check_camera, check_camera_image, LineTracker
+from ..vision.camera import check_camera, check_camera_image
+from ..vision.tracker import LineTracker
 
 
 class Dropped(ValueError):

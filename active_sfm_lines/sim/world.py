@@ -39,7 +39,7 @@ class CameraModel:
     def __init__(self, K=DEFAULT_K, D=None, size=(640, 480), noise_sigma=5.0, blur_px=1.0,
                  texture_seed=0):
         """Validate and store intrinsics K (3x3), distortion D (k1 k2 p1 p2 [k3]), (w, h)."""
-        from ..vision.tracker import check_camera, check_camera_image
+        from ..vision.camera import check_camera, check_camera_image
         self.K, self.D = check_camera(K, D)
         w, h = (int(v) for v in size)
         if w < 8 or h < 8:

@@ -1,35 +1,33 @@
-"""Moving-edges tracker of straight image lines, in the spirit of ViSP's vpMeLine.
+"""Multi-line moving-edges tracker of straight image lines, in the spirit of ViSP's vpMeLine.
 
 Each tracked line (:class:`MovingEdgeLine`) is a segment sampled by *sites* every
-``sample_step`` pixels (Bouthemy's moving edges as used by Marchand et al.). Per frame and per
-site, a 1D oriented mask is correlated with the image profile along the local line normal over
-+-``search_range`` pixels; the strongest response of the tracked polarity that passes the
-absolute ``threshold`` and the likelihood-ratio test against the contrast seen at that place in
-the previous frame is kept, refined to sub-pixel by a parabola. A straight line is fitted to the
-surviving sites by IRLS with Tukey's biweight, the segment ends are pushed outwards while
-extra sites beyond them keep matching (extremity seeking) or pulled in to the outermost inlier,
-and the sites are resampled uniformly on the new segment for the next frame. A line with too
-few inliers is declared lost; :class:`LineTracker` re-detects it with LSD in a region around
-its last position and gives it back its original id.
+``sample_step`` pixels (Bouthemy's moving edges as used by Marchand et al.). Per frame the
+sites are searched along the line normal (:mod:`.edges`), a straight line is fitted to the
+surviving sites by IRLS with Tukey's biweight (:mod:`.fit`), the segment ends are pushed
+outwards while extra sites beyond them keep matching (extremity seeking) or pulled in to the
+outermost inlier, and the sites are resampled uniformly on the new segment for the next
+frame. A line with too few inliers is declared lost; :class:`LineTracker` re-detects it with
+LSD (:mod:`.detect`) in a region around its last position and gives it back its original id.
 
-Geometry. The line model lives in *undistorted* pixel coordinates (straight lines stay
-straight); sites are mapped through the plumb_bob distortion to the raw image to be searched
-along the local (distorted) normal, and found points are undistorted before fitting. The output
-normal h is the unit normal of the interpretation plane in the camera optical frame (REP-103),
-h = normalize(K^T l) for the undistorted pixel line l, with a sign kept continuous per track.
+Geometry (:mod:`.camera`). The line model lives in *undistorted* pixel coordinates (straight
+lines stay straight); sites are mapped through the plumb_bob distortion to the raw image to be
+searched along the local (distorted) normal, and found points are undistorted before fitting.
+The output normal h is the unit normal of the interpretation plane in the camera optical frame
+(REP-103), h = normalize(K^T l) for the undistorted pixel line l, with a sign kept continuous
+per track.
 
-All sites of a line are handled in single array operations (one ``cv2.remap`` and one matrix
-product per line per frame); only the lines themselves are iterated in Python. No rclpy.
+Only the lines themselves are iterated in Python. No rclpy.
 """
 
 from dataclasses import dataclass, field
 import math
 
-import cv2
 import numpy as np
 
-_TERM = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-12)
-_TERM_FAST = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 10, 1e-6)
+from .camera import Camera, check_camera_image, check_image
+from .detect import SegmentDetector
+from .edges import EdgeSearch
+from .fit import irls_line, plane_normal
 
 
 @dataclass
@@ -126,101 +124,6 @@ class TrackerParams:
             raise ValueError('extremity_sites and extremity_max_gap must be >= 0')
 
 
-# ----------------------------------------------------------------------------- validation
-
-def check_image(image, shape=None):
-    """Raise ValueError unless ``image`` is a non-empty 2-D uint8 array (of ``shape``)."""
-    if not isinstance(image, np.ndarray):
-        raise ValueError(f'image must be a numpy array, got {type(image).__name__}')
-    if image.ndim != 2:
-        raise ValueError(f'image must be single-channel 2-D (H, W), got shape {image.shape}')
-    if image.size == 0 or min(image.shape) < 8:
-        raise ValueError(f'image is empty or too small: shape {image.shape}')
-    if image.dtype != np.uint8:
-        raise ValueError(f'image must be uint8, got dtype {image.dtype}')
-    if shape is not None and image.shape != tuple(shape):
-        raise ValueError(f'image shape {image.shape} differs from the tracker image shape '
-                         f'{tuple(shape)}')
-
-
-def check_camera(K, D=None):
-    """Return (K, D) as float64 arrays; ValueError unless K is pinhole and D plumb_bob."""
-    K = np.asarray(K, dtype=float)
-    if K.shape != (3, 3):
-        raise ValueError(f'K must be a 3x3 matrix, got shape {K.shape}')
-    if not np.all(np.isfinite(K)):
-        raise ValueError('K contains non-finite values')
-    if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0]:
-        raise ValueError('K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0')
-    if K[0, 1]:
-        # OpenCV's distortion functions ignore the skew term, so it would be inconsistent
-        raise ValueError('K must have zero skew (K[0, 1] = 0), as OpenCV distortion assumes')
-    D = np.zeros(5) if D is None else np.asarray(D, dtype=float).ravel()
-    if D.size == 0:
-        D = np.zeros(5)
-    if D.size == 4:
-        D = np.append(D, 0.0)
-    if D.size != 5 or not np.all(np.isfinite(D)):
-        raise ValueError(f'D must hold 4 or 5 finite plumb_bob coefficients (k1 k2 p1 p2 [k3]),'
-                         f' got {D.size}')
-    return K, D
-
-
-def check_camera_image(K, shape):
-    """Raise ValueError if the principal point of K lies outside an image of ``shape``."""
-    h, w = shape
-    cx, cy = K[0, 2], K[1, 2]
-    if not (0 <= cx <= w and 0 <= cy <= h):
-        raise ValueError(f'K does not match the image: principal point ({cx:g}, {cy:g}) lies '
-                         f'outside the {w}x{h} image')
-
-
-# ----------------------------------------------------------------------------- camera model
-
-class Camera:
-    """Pinhole + plumb_bob camera: distortion to and from undistorted pixel coordinates."""
-
-    def __init__(self, K, D=None):
-        """Validate and store K (3x3) and D (plumb_bob, None = no distortion)."""
-        self.K, self.D = check_camera(K, D)
-        self.distorted = bool(np.any(self.D != 0))
-        self.f = np.array([self.K[0, 0], self.K[1, 1]])
-        self.c = self.K[:2, 2].copy()
-
-    def normalized(self, u):
-        """Undistorted pixels (N, 2) -> normalized image coordinates (N, 2)."""
-        return (u - self.c) / self.f
-
-    def distort(self, u):
-        """Undistorted pixels (N, 2) -> raw (distorted) pixels (N, 2), as cv2.projectPoints."""
-        if not self.distorted:
-            return u
-        k1, k2, p1, p2, k3 = self.D
-        xy = self.normalized(u)
-        x, y = xy[:, 0], xy[:, 1]
-        r2 = x * x + y * y
-        rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], 1) * self.f + self.c
-
-    def undistort(self, px, normalized=False, accurate=False):
-        """Raw pixels (N, 2) -> undistorted pixels (or normalized coordinates) (N, 2)."""
-        px = np.asarray(px, dtype=np.float64)
-        if not self.distorted:
-            return self.normalized(px) if normalized else px
-        P = None if normalized else self.K
-        out = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.D, P=P,
-                                  criteria=_TERM if accurate else _TERM_FAST)
-        return out.reshape(-1, 2)
-
-
-def _med(a):
-    """Median of a 1-D array (upper median for even sizes): np.median is ~10x slower here."""
-    k = a.size // 2
-    return float(np.partition(a, k)[k])
-
-
 def _outward_run(a, max_gap):
     """Count of sites, from the segment end outwards, up to the last inlier before a gap.
 
@@ -236,170 +139,6 @@ def _outward_run(a, max_gap):
     return int(hits[-1]) + 1 if hits.size else 0
 
 
-def _tls(X, w=None):
-    """Weighted total-least-squares line through (N, 2) points: centroid, direction, normal."""
-    if w is None:
-        w = np.ones(len(X))
-    sw = w.sum()
-    m = (w @ X) / sw
-    Y = X - m
-    wy0 = w * Y[:, 0]
-    sxx, sxy, syy = wy0 @ Y[:, 0], wy0 @ Y[:, 1], (w * Y[:, 1]) @ Y[:, 1]
-    # major axis of the 2x2 scatter matrix in closed form (cheaper than eigh)
-    th = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    c, s = math.cos(th), math.sin(th)
-    return m, np.array([c, s]), np.array([-s, c])
-
-
-def _plane_normal(xn, w=None):
-    """Return unit h of the TLS line through normalized points, h.(x_first x x_last) > 0."""
-    m, d, n = _tls(xn, w)
-    h = np.array([n[0], n[1], -(n @ m)])
-    h /= math.sqrt(h @ h)
-    (ax, ay), (bx, by) = xn[0], xn[-1]
-    # sign from h . (a x b) with a = (ax, ay, 1), b = (bx, by, 1)
-    if h[0] * (ay - by) + h[1] * (bx - ax) + h[2] * (ax * by - ay * bx) < 0:
-        h = -h
-    return h
-
-
-def normal_from_points(points_px, K, D=None, weights=None):
-    """Interpretation-plane unit normal h of a line through raw (distorted) pixel points.
-
-    The points are undistorted to normalized image coordinates (cv2.undistortPoints, iterated
-    to convergence), a (weighted) total-least-squares line n^T (x, y, 1) = 0 is fitted and
-    h = n / |n|, i.e. normalize(K^T l) for the undistorted pixel line l. The sign is chosen so
-    that h . (x_first x x_last) > 0, matching normalize(P1 x P2) for points ordered P1 -> P2.
-
-    Args:
-        points_px: (N, 2) raw pixel coordinates, N >= 2, not all equal.
-        K: 3x3 intrinsics. D: plumb_bob coefficients or None.
-        weights: optional (N,) non-negative weights.
-
-    Returns:
-        (3,) unit normal in the camera optical frame.
-    """
-    cam = Camera(K, D)
-    pts = np.asarray(points_px, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
-        raise ValueError(f'points_px must have shape (N, 2) with N >= 2, got {pts.shape}')
-    if not np.all(np.isfinite(pts)):
-        raise ValueError('points_px contains non-finite values')
-    if weights is not None:
-        weights = np.asarray(weights, dtype=float).ravel()
-        if weights.shape != (pts.shape[0],) or np.any(weights < 0) or weights.sum() <= 0:
-            raise ValueError('weights must be (N,) non-negative with a positive sum')
-    xn = cam.undistort(pts, normalized=True, accurate=True)
-    if np.ptp(xn, axis=0).max() < 1e-12:
-        raise ValueError('points_px are all equal: the line is undefined')
-    return _plane_normal(xn, weights)
-
-
-# ----------------------------------------------------------------------------- line detection
-
-class SegmentDetector:
-    """Full-image or ROI line segment detection: OpenCV LSD, else FLD, else Canny+Hough.
-
-    LSD (``cv2.createLineSegmentDetector``) is back in OpenCV >= 4.5.1. If a build lacks it
-    (older 4.x builds raise at detect time), ``cv2.ximgproc.createFastLineDetector`` from
-    opencv-contrib is used, else a documented fallback: Canny edges (thresholds 50/150) and
-    the probabilistic Hough transform (1 px, 1 deg, votes = min_length / 2, gap 3 px), whose
-    segments are coarser but are only used to seed the moving-edges refinement.
-    """
-
-    def __init__(self):
-        """Pick the best available backend once."""
-        self.backend = 'hough'
-        self._det = None
-        probe = np.zeros((32, 32), np.uint8)
-        probe[8:24, 8:24] = 255
-        try:
-            det = cv2.createLineSegmentDetector()
-            det.detect(probe)
-            self._det, self.backend = det, 'lsd'
-            return
-        except (cv2.error, AttributeError):
-            pass
-        try:
-            det = cv2.ximgproc.createFastLineDetector()
-            det.detect(probe)
-            self._det, self.backend = det, 'fld'
-        except (cv2.error, AttributeError):
-            pass
-
-    def detect(self, image, roi=None, min_length=0.0):
-        """Segments (M, 4) as x1, y1, x2, y2 in full-image pixels, longest first.
-
-        ``roi`` = (x0, y0, x1, y1) restricts the search (end-exclusive, clipped to the image).
-        """
-        x0 = y0 = 0
-        if roi is not None:
-            h, w = image.shape
-            x0, y0 = max(int(roi[0]), 0), max(int(roi[1]), 0)
-            x1, y1 = min(int(roi[2]), w), min(int(roi[3]), h)
-            if x1 - x0 < 8 or y1 - y0 < 8:
-                return np.zeros((0, 4), np.float32)
-            image = np.ascontiguousarray(image[y0:y1, x0:x1])
-        if self.backend == 'hough':
-            edges = cv2.Canny(image, 50, 150)
-            segs = cv2.HoughLinesP(edges, 1, np.pi / 180, max(int(min_length / 2), 10),
-                                   minLineLength=max(min_length, 10), maxLineGap=3)
-        else:
-            segs = self._det.detect(image)
-            segs = segs[0] if isinstance(segs, tuple) else segs
-        if segs is None or len(segs) == 0:
-            return np.zeros((0, 4), np.float32)
-        segs = np.asarray(segs, np.float32).reshape(-1, 4) + np.float32([x0, y0, x0, y0])
-        length = np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1])
-        keep = length >= min_length
-        order = np.argsort(-length[keep])
-        return segs[keep][order]
-
-
-# ----------------------------------------------------------------------------- one line
-
-class _Masks:
-    """Sampling grid and response matrix shared by all lines with the same parameters."""
-
-    def __init__(self, p):
-        R = int(p.search_range)
-        if p.profile == 'bar':
-            half = p.bar_width / 2.0
-            m = int(math.ceil(half + 1.5))
-            u = np.arange(-m, m + 1)
-            centre = np.abs(u) <= half
-            k = np.where(centre, 1.0 / centre.sum(), -1.0 / (~centre).sum())
-            left = u < -half
-            # centre minus the left flank alone; the right one follows as 2 * k - k_left
-            k_left = np.where(centre, 1.0 / centre.sum(), np.where(left, -1.0 / left.sum(), 0))
-        else:
-            m = int(p.edge_half_length)
-            u = np.arange(-m, m + 1)
-            k = np.sign(u) / m
-        self.two_sided = p.profile == 'bar' and p.two_sided
-        kernels = [k, k_left] if self.two_sided else [k]
-        self.R = R
-        # responses at offsets -(R+1)..R+1: the outer two only serve the sub-pixel parabola
-        self.n_resp = 2 * R + 3
-        reach = R + 1 + m
-        self.offsets = np.arange(-reach, reach + 1, dtype=np.float32)   # along the normal
-        M = self.offsets.size
-        W = int(p.mask_width)
-        self.tangent = (np.arange(W, dtype=np.float32) - (W - 1) / 2.0)
-        # grid columns: all (tangent, normal) pairs, tangent-major
-        self.grid_n = np.tile(self.offsets, W)
-        self.grid_t = np.repeat(self.tangent, M)
-        # response = samples (Ns, W*M) @ A: averages along the tangent and correlates the mask
-        # along the normal in one matrix product
-        A = np.zeros((W, M, len(kernels), self.n_resp))
-        for j in range(self.n_resp):      # builds a constant matrix once, not per site
-            for i, ker in enumerate(kernels):
-                A[:, j:j + 2 * m + 1, i, j] = ker / W
-        self.A = A.reshape(W * M, len(kernels) * self.n_resp).astype(np.float32)
-        self.reach = float(reach)
-        self.half_w = float((W - 1) / 2.0)
-
-
 class MovingEdgeLine:
     """One tracked straight line (moving-edges sites on a segment).
 
@@ -407,14 +146,15 @@ class MovingEdgeLine:
     gives it in the raw image. ``h`` is the interpretation-plane normal (sign continuous).
     """
 
-    def __init__(self, p0_px, p1_px, camera, params=None, polarity=1, track_id=-1, masks=None):
+    def __init__(self, p0_px, p1_px, camera, params=None, polarity=1, track_id=-1, edges=None):
         """Start a line on the raw-image segment p0_px -> p1_px (not yet locked to the image).
 
-        ``camera`` is a :class:`Camera` or a 3x3 K (no distortion).
+        ``camera`` is a :class:`~.camera.Camera` or a 3x3 K (no distortion); ``edges`` the
+        :class:`~.edges.EdgeSearch` of ``params`` to share (None = build one).
         """
         self.cam = camera if isinstance(camera, Camera) else Camera(camera)
         self.p = params or TrackerParams()
-        self.masks = masks or _Masks(self.p)
+        self.edges = edges or EdgeSearch(self.p)
         ends = self.cam.undistort(np.array([p0_px, p1_px], float).reshape(2, 2))
         self.p0, self.p1 = ends[0].copy(), ends[1].copy()
         if np.linalg.norm(self.p1 - self.p0) < 1e-6:
@@ -466,7 +206,7 @@ class MovingEdgeLine:
         """
         if check:
             check_image(image)
-        p, mk, cam = self.p, self.masks, self.cam
+        p, cam = self.p, self.cam
         E = p.extremity_sites if n_ext is None else int(n_ext)
         d = self.direction
         n = np.array([-d[1], d[0]])
@@ -479,78 +219,18 @@ class MovingEdgeLine:
         s[:E] = -p.sample_step * np.arange(E, 0, -1)
         s[n_int + 1 + E:] = L + p.sample_step * np.arange(1, E + 1)
         q = self.p0 + s[:, None] * d
-        if cam.distorted:
-            # search along the normal of the *distorted* curve at each site
-            both = cam.distort(np.vstack([q, q + n]))
-            qd = both[:len(q)]
-            nd = both[len(q):] - qd
-            nd /= np.linalg.norm(nd, axis=1, keepdims=True)
-            nx, ny = nd[:, 0:1], nd[:, 1:2]
-        else:
-            qd = q
-            nx, ny = n[0], n[1]
-        qd32 = qd.astype(np.float32)
-        nx32, ny32 = np.float32(nx), np.float32(ny)
-        # sample grid: point + o * normal + t * tangent, tangent = (ny, -nx)
-        mapx = qd32[:, 0:1] + mk.grid_n * nx32 + mk.grid_t * ny32
-        mapy = qd32[:, 1:2] + mk.grid_n * ny32 - mk.grid_t * nx32
-        h_img, w_img = image.shape
-        # a site is usable only if its whole search window lies inside the image
-        anx, any_ = np.abs(nx), np.abs(ny)
-        ex = (mk.reach * anx + mk.half_w * any_).ravel()
-        ey = (mk.reach * any_ + mk.half_w * anx).ravel()
-        inside = ((qd[:, 0] >= ex) & (qd[:, 0] <= w_img - 1 - ex)
-                  & (qd[:, 1] >= ey) & (qd[:, 1] <= h_img - 1 - ey))
-        samples = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR)
-        resp = samples.astype(np.float32) @ mk.A
-        R, nr = mk.R, mk.n_resp
-        if mk.two_sided:
-            # weaker of the two centre-minus-flank contrasts: a step edge has one side ~0
-            side = np.abs(resp[:, nr + 1:-1] - resp[:, 1:nr - 1])
-            resp = resp[:, :nr]
-        if self.polarity < 0:
-            resp = -resp
-        inner = resp[:, 1:-1]                      # offsets -R..R
-        valid = (inner - side if mk.two_sided else inner) >= p.threshold
+        cref = None
         if use_ratio and self._ref_c is not None:
             cref = np.interp(s, self._ref_t, self._ref_c).astype(np.float32)[:, None]
-            valid &= (inner >= p.min_ratio * cref) & (inner <= p.max_ratio * cref)
-        score = np.where(valid, inner, -np.inf)
-        k = score.argmax(1)
-        rows = np.arange(len(s))
-        ok = valid[rows, k] & inside
-        idx = np.flatnonzero(ok)
-        if idx.size < max(p.min_sites, 2):
+        hit = self.edges.search(image, q, n, cam, self.polarity, cref)
+        if hit is None:
             return self._lose()
-        k = k[idx]
-        rc = resp[idx, k + 1]
-        rm = resp[idx, k]
-        rp = resp[idx, k + 2]
-        den = rm - 2.0 * rc + rp
-        # sub-pixel peak of the parabola through the three responses around the maximum
-        delta = np.where(den < 0, 0.5 * (rm - rp) / np.where(den < 0, den, -1.0), 0.0)
-        off = (k - R) + np.minimum(np.maximum(delta, -0.5), 0.5)
-        if cam.distorted:
-            found = qd[idx] + off[:, None] * nd[idx]
-            X = cam.undistort(found)
-        else:
-            found = qd[idx] + off[:, None] * n
-            X = found
+        idx, found, X, rc = hit
         # --- robust fit (IRLS, Tukey), started from the predicted line allowing a shift
-        r = (X - self.p0) @ n
-        r -= _med(r)
-        c_t, min_s = p.tukey_c, p.min_scale
-        for _ in range(p.irls_iterations):
-            scale = max(1.4826 * _med(np.abs(r)), min_s)
-            w = np.maximum(1.0 - (r * (1.0 / (c_t * scale))) ** 2, 0.0)
-            w *= w
-            if w.sum() <= 1e-9:
-                return self._lose()
-            m, dn, nn = _tls(X, w)
-            r = (X - m) @ nn
-        scale = max(1.4826 * _med(np.abs(r)), min_s)
-        w = np.maximum(1.0 - (r * (1.0 / (c_t * scale))) ** 2, 0.0)
-        w *= w
+        fit = irls_line(X, (X - self.p0) @ n, p.irls_iterations, p.tukey_c, p.min_scale)
+        if fit is None:
+            return self._lose()
+        m, dn, nn, w = fit
         if dn @ d < 0:     # keep p0 -> p1 orientation, hence the normal and polarity
             dn, nn = -dn, -nn
         # --- extremity seeking / retraction: contiguous inliers from the old ends outward
@@ -586,7 +266,7 @@ class MovingEdgeLine:
         self.sites_px = found[pick][order]
         self.n_sites = n_pick
         wp = w[pick][order]
-        h = _plane_normal(cam.normalized(Xp[order]), wp)
+        h = plane_normal(cam.normalized(Xp[order]), wp)
         if self.h is not None and h @ self.h < 0:
             h = -h
         self.h = h
@@ -663,7 +343,7 @@ class LineTracker:
         """Set the camera (K 3x3, plumb_bob D) and parameters; image_size = (w, h) optional."""
         self.cam = Camera(K, D)
         self.params = params or TrackerParams()
-        self.masks = _Masks(self.params)
+        self.edges = EdgeSearch(self.params)
         self.detector = SegmentDetector()
         self.shape = None
         if image_size is not None:
@@ -683,7 +363,7 @@ class LineTracker:
 
     def _new_line(self, seg, polarity, track_id=-1):
         return MovingEdgeLine(seg[:2], seg[2:], self.cam, self.params, polarity, track_id,
-                              self.masks)
+                              self.edges)
 
     def _lock(self, image, seg, polarity=None, track_id=-1):
         """Refine a detected segment; polarity None tries both. Returns the line or None."""
