@@ -4,15 +4,15 @@ import cv2
 import numpy as np
 import pytest
 
-from active_sfm_lines.vision.render import (demo_sequence, project_points, render_lines,
-                                            true_normals)
 from active_sfm_lines.core.supervisor import Controller
-from active_sfm_lines.sim.world import CameraModel, Occluder, SimWorld
+from active_sfm_lines.sim.world import Occluder, SimCamera, SimWorld
 from active_sfm_lines.vision.camera import Camera
 from active_sfm_lines.vision.fit import normal_from_points
+from active_sfm_lines.vision.render import demo_sequence, render_lines, true_normals
 from active_sfm_lines.vision.tracker import LineTracker, MovingEdgeLine, TrackerParams
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+CAM = Camera(K)
 D_BARREL = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
 N_FRAMES = 60
 HIDDEN = range(20, 35)          # 15 frames = 0.5 s at 30 Hz
@@ -93,7 +93,7 @@ def test_normal_from_points_exact(D):
         P1 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
         P2 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
         pts3 = P1 + np.linspace(0, 1, 15)[:, None] * (P2 - P1)
-        px = project_points(pts3, K, D)
+        px = Camera(K, D).project(pts3)
         h = normal_from_points(px, K, D)
         h_true = true_normals([[P1, P2]])[0]
         assert abs(np.linalg.norm(h) - 1.0) < 1e-12
@@ -167,7 +167,7 @@ def test_wrong_intrinsics_are_detected(clean_run, seq):
 
 
 def test_occluded_line_is_reacquired_with_its_id(seq):
-    pts = project_points(seq[HIDDEN.start:HIDDEN.stop, HIDDEN_LINE], K).reshape(-1, 2)
+    pts = CAM.project(seq[HIDDEN.start:HIDDEN.stop, HIDDEN_LINE]).reshape(-1, 2)
     box = (*(pts.min(0) - 25.0), *(pts.max(0) + 25.0))
     frames = render_sequence(seq, occluder_for=lambda f: box if f in HIDDEN else None)
     tr = LineTracker(K)
@@ -190,7 +190,7 @@ def test_occluded_line_is_reacquired_with_its_id(seq):
 
 def test_initialize_from_endpoints_keeps_requested_order(seq):
     img = render_lines(seq[0], K, rng=11)
-    ends = project_points(seq[0], K)[::-1] + np.array([2.0, -3.0])   # reversed, offset
+    ends = CAM.project(seq[0])[::-1] + np.array([2.0, -3.0])   # reversed, offset
     tr = LineTracker(K)
     ids = tr.initialize(img, endpoints=ends)
     h = np.stack([tr.lines[i].h for i in ids])
@@ -212,7 +212,7 @@ def test_hough_fallback_initialises_the_same_lines(seq):
 
 def test_two_tracks_on_one_line_do_not_coexist(seq):
     img = render_lines(seq[0], K, rng=5)
-    ends = project_points(seq[0, :1], K)
+    ends = CAM.project(seq[0, :1])
     tr = LineTracker(K)
     a, b = tr.initialize(img, endpoints=np.concatenate([ends, ends + 2.0]))
     for f in range(1, 6):
@@ -308,7 +308,7 @@ def _demo_motion():
 
 def _visible_px(seg, cam, margin=5.0):
     """Length (px) of the segment's image inside the image, ``margin`` px from the border."""
-    p = project_points(seg[0] + np.linspace(0, 1, 201)[:, None] * (seg[1] - seg[0]), cam.K)
+    p = cam.project(seg[0] + np.linspace(0, 1, 201)[:, None] * (seg[1] - seg[0]))
     w, h = cam.size
     inside = ((p[:, 0] > margin) & (p[:, 0] < w - margin) & (p[:, 1] > margin)
               & (p[:, 1] < h - margin))
@@ -322,9 +322,9 @@ def _angles(h_est, h_true):
 @pytest.fixture(scope='module')
 def sim_run():
     world, frames = _demo_motion()
-    cam = CameraModel()              # the sim_base defaults: noise 5, blur 1 px
+    cam = SimCamera()                # the sim_base defaults: noise 5, blur 1 px
     # occluder: the hidden line's extent over the window plus 15 px
-    pts = np.concatenate([project_points(s[SIM_HIDDEN_LINE], cam.K) for t, s in frames
+    pts = np.concatenate([cam.project(s[SIM_HIDDEN_LINE]) for t, s in frames
                           if SIM_HIDE[0] <= t < SIM_HIDE[1]])
     rect = (*(pts.min(0) - 15.0), *(pts.max(0) + 15.0))
     occ = Occluder(rect, SIM_HIDE)
@@ -332,23 +332,22 @@ def sim_run():
     images = [render_lines(s, cam.K, cam.D, cam.size, rng, cam.noise_sigma, cam.blur_px,
                            occluder=occ.at(t)) for t, s in frames]
     tr = LineTracker(cam.K, cam.D)
-    ids = tr.initialize(images[0], endpoints=project_points(frames[0][1], cam.K))
+    ids = tr.initialize(images[0], endpoints=cam.project(frames[0][1]))
     outs = [tr.update(img) for img in images]
     return frames, outs, ids, rect, cam
 
 
 def test_demo_motion_moves_the_lines(sim_run):
     frames, _, _, rect, cam = sim_run
-    shift = [np.linalg.norm(project_points(s, cam.K) - project_points(frames[0][1], cam.K),
-                            axis=-1).max() for _, s in frames]
+    shift = [np.linalg.norm(cam.project(s) - cam.project(frames[0][1]), axis=-1).max()
+             for _, s in frames]
     assert max(shift) > 30.0, 'the lines hardly moved in the image'
     # the occluder covers no point of the other lines during the window
     x0, y0, x1, y1 = rect
     for t, s in frames:
         if SIM_HIDE[0] <= t < SIM_HIDE[1]:
             for j in set(range(3)) - {SIM_HIDDEN_LINE}:
-                p = project_points(s[j, 0] + np.linspace(0, 1, 50)[:, None]
-                                   * (s[j, 1] - s[j, 0]), cam.K)
+                p = cam.project(s[j, 0] + np.linspace(0, 1, 50)[:, None] * (s[j, 1] - s[j, 0]))
                 assert not np.any((p[:, 0] > x0) & (p[:, 0] < x1)
                                   & (p[:, 1] > y0) & (p[:, 1] < y1))
 

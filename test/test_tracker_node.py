@@ -11,8 +11,8 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header
 
 from active_sfm_lines.ros import msgs
+from active_sfm_lines.sim.world import SimCamera, SimWorld
 from active_sfm_lines.vision.render import true_normals
-from active_sfm_lines.sim.world import CameraModel, SimWorld
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -53,7 +53,7 @@ def ros():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     world = SimWorld(n_lines=3)
-    cam = CameraModel()
+    cam = SimCamera()
     ends = world.image_endpoints(cam)
     node = LineTrackerNode(context=ctx, parameter_overrides=[
         Parameter('endpoints', value=[float(v) for v in ends.ravel()]),
@@ -178,7 +178,7 @@ def test_initialises_from_lsd_without_endpoints():
     rclpy.init(context=ctx)
     try:
         node = LineTrackerNode(context=ctx)
-        world, cam = SimWorld(n_lines=3), CameraModel()
+        world, cam = SimWorld(n_lines=3), SimCamera()
         node._on_info(_info(cam, 1.0))
         published = []
         node.pub.publish = published.append

@@ -10,7 +10,7 @@ import numpy as np
 from std_msgs.msg import Header
 
 from . import msgs
-from ..vision.camera import check_camera, check_camera_image
+from ..vision.camera import Camera
 from ..vision.tracker import LineTracker
 
 
@@ -44,8 +44,7 @@ class TrackerSession:
             if self.camera is not None and size == self.camera[2] \
                     and np.array_equal(K, self.camera[0]) and np.array_equal(D, self.camera[1]):
                 return 'unchanged'                               # the usual case
-            check_camera(K, D)
-            check_camera_image(K, (size[1], size[0]))
+            Camera(K, D, size)                                   # validates
         except ValueError as exc:
             raise Dropped('camera_info', str(exc)) from None
         state = 'new' if self.camera is None else 'changed'

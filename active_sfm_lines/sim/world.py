@@ -10,12 +10,13 @@ integrated exactly on SE(3) (T <- T exp(xi dt), the twist held over sub-steps of
 frame rotated by a random tangent angle of std ``normal_noise`` (rad). One numpy Generator
 seeded with ``seed`` drives all noise, so runs with the same call sequence repeat.
 
-Image mode (:class:`CameraModel`, :meth:`SimWorld.segments_cam`, :meth:`SimWorld.render`):
+Image mode (:class:`SimCamera`, :meth:`SimWorld.segments_cam`, :meth:`SimWorld.render`):
 the world lines are cut into segments of finite length (``segment_length``, centred near the
 camera axis, see :data:`SEGMENT_OFFSETS`) so that a tracker sees their extremities, and are
-rendered by :func:`active_sfm_lines.render.render_lines` with a pinhole + plumb_bob camera,
-noise and blur from a separate generator (seeded from ``seed``), so the normals-mode noise
-sequence is unchanged.
+rendered by :func:`active_sfm_lines.vision.render.render_lines` with the tracker's camera
+model (:class:`active_sfm_lines.vision.camera.Camera`: pinhole + plumb_bob), noise and blur
+from a separate generator (seeded from ``seed``), so the normals-mode noise sequence is
+unchanged.
 """
 
 import numpy as np
@@ -24,6 +25,7 @@ from ..core.extrinsic import Extrinsic
 from ..core.geometry import (binormalized_from_euclidean, check_finite, se3_exp, transform_line,
                              yaw_matrix)
 from ..core.simulation import board_lines, perturb_normals
+from ..vision.camera import Camera
 
 #: Offsets (m) of the segment centres along each board line (vertical, horizontal,
 #: diagonal) from the point nearest to the camera axis at ``distance``: chosen so that the
@@ -33,22 +35,20 @@ SEGMENT_OFFSETS = (-0.1, 0.0, -0.2)
 DEFAULT_K = ((600.0, 0.0, 320.0), (0.0, 600.0, 240.0), (0.0, 0.0, 1.0))
 
 
-class CameraModel:
-    """Pinhole + plumb_bob camera of the image mode, with its image defects."""
+class SimCamera(Camera):
+    """The image mode's camera: a :class:`Camera` (K, D, size) and the defects of its images."""
 
     def __init__(self, K=DEFAULT_K, D=None, size=(640, 480), noise_sigma=5.0, blur_px=1.0,
                  texture_seed=0):
-        """Validate and store intrinsics K (3x3), distortion D (k1 k2 p1 p2 [k3]), (w, h)."""
-        from ..vision.camera import check_camera, check_camera_image
-        self.K, self.D = check_camera(K, D)
-        w, h = (int(v) for v in size)
-        if w < 8 or h < 8:
-            raise ValueError(f'image size must be at least 8x8, got {size}')
-        check_camera_image(self.K, (h, w))
+        """Validate K (3x3), D (k1 k2 p1 p2 [k3]) and (w, h) as Camera does; noise and blur >= 0.
+
+        ``noise_sigma``: std of the image noise (grey levels); ``blur_px``: Gaussian blur
+        sigma (px); ``texture_seed``: seed of the background texture.
+        """
+        super().__init__(K, D, size)
         for name, v in (('noise_sigma', noise_sigma), ('blur_px', blur_px)):
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f'{name} must be finite and >= 0, got {v}')
-        self.size = (w, h)
         self.noise_sigma, self.blur_px = float(noise_sigma), float(blur_px)
         self.texture_seed = int(texture_seed)
 
@@ -192,15 +192,14 @@ class SimWorld:
         return (self.segments_w - twc) @ Rwc
 
     def image_endpoints(self, camera):
-        """Raw-pixel endpoints (N, 2, 2) of the segments seen by ``camera`` (CameraModel).
+        """Raw-pixel endpoints (N, 2, 2) of the segments seen by ``camera`` (a Camera).
 
         Useful to initialise a tracker on the segments (ids in the order of ``ids``).
         """
-        from ..vision.render import project_points
-        return project_points(self.segments_cam(), camera.K, camera.D)
+        return camera.project(self.segments_cam())
 
     def render(self, camera, occluder=None):
-        """Render the segments as a uint8 (h, w) image with ``camera``'s noise and blur."""
+        """Render the segments as a uint8 (h, w) image with ``camera``'s (SimCamera) defects."""
         from ..vision.render import render_lines
         return render_lines(self.segments_cam(), camera.K, camera.D, camera.size,
                             rng=self.image_rng, noise_sigma=camera.noise_sigma,

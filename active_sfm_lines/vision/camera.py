@@ -1,4 +1,12 @@
-"""Camera model of the tracker: pinhole K + plumb_bob D, undistortion, image and size checks.
+"""The camera model of the tracker, the renderer and the simulated world: pinhole K + plumb_bob D.
+
+Pixels and rays. A point (X, Y, Z) of the camera optical frame (REP-103: z forward, x right,
+y down) has normalized coordinates x = (X / Z, Y / Z); plumb_bob (OpenCV's k1 k2 p1 p2 k3)
+distorts them to x_d, and the raw pixel is K (x_d, 1). *Undistorted pixels* are K (x, 1): lines
+stay straight there, and the pixel line l through them gives the interpretation-plane normal
+h = normalize(K^T l).
+
+Skew. ``K[0, 1]`` must be 0: OpenCV's projectPoints and undistortPoints ignore it.
 
 Only numpy and OpenCV (no rclpy).
 """
@@ -6,27 +14,22 @@ Only numpy and OpenCV (no rclpy).
 import cv2
 import numpy as np
 
+#: Smallest accepted image side (px).
+MIN_IMAGE_SIDE = 8
+
 _TERM = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-12)
 _TERM_FAST = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 10, 1e-6)
 
 
-def check_image(image, shape=None):
-    """Raise ValueError unless ``image`` is a non-empty 2-D uint8 array (of ``shape``)."""
-    if not isinstance(image, np.ndarray):
-        raise ValueError(f'image must be a numpy array, got {type(image).__name__}')
-    if image.ndim != 2:
-        raise ValueError(f'image must be single-channel 2-D (H, W), got shape {image.shape}')
-    if image.size == 0 or min(image.shape) < 8:
-        raise ValueError(f'image is empty or too small: shape {image.shape}')
-    if image.dtype != np.uint8:
-        raise ValueError(f'image must be uint8, got dtype {image.dtype}')
-    if shape is not None and image.shape != tuple(shape):
-        raise ValueError(f'image shape {image.shape} differs from the tracker image shape '
-                         f'{tuple(shape)}')
+def check_camera(K, D=None, size=None):
+    """Validate a camera; return (K (3, 3), D (5,), size) as float64 arrays and (w, h) or None.
 
-
-def check_camera(K, D=None):
-    """Return (K, D) as float64 arrays; ValueError unless K is pinhole and D plumb_bob."""
+    K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 and finite entries; D
+    holds 4 or 5 finite plumb_bob coefficients (k1 k2 p1 p2 [k3]; None or empty = none, 4 are
+    padded with k3 = 0); ``size`` = (width, height), if given, must be at least 8x8 with the
+    principal point inside the image (a K calibrated for another resolution, or a swapped
+    width and height, is refused). Raises ValueError naming the problem.
+    """
     K = np.asarray(K, dtype=float)
     if K.shape != (3, 3):
         raise ValueError(f'K must be a 3x3 matrix, got shape {K.shape}')
@@ -45,31 +48,72 @@ def check_camera(K, D=None):
     if D.size != 5 or not np.all(np.isfinite(D)):
         raise ValueError(f'D must hold 4 or 5 finite plumb_bob coefficients (k1 k2 p1 p2 [k3]),'
                          f' got {D.size}')
-    return K, D
+    if size is not None:
+        size = _check_size(K, size)
+    return K, D, size
 
 
-def check_camera_image(K, shape):
-    """Raise ValueError if the principal point of K lies outside an image of ``shape``."""
-    h, w = shape
+def _check_size(K, size):
+    """Return ``size`` as (w, h) ints; ValueError unless it is >= 8x8 and contains (cx, cy)."""
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ValueError(f'image size must be (width, height), got {size!r}') from None
+    if w < MIN_IMAGE_SIDE or h < MIN_IMAGE_SIDE:
+        raise ValueError(f'image size must be at least {MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE}, got '
+                         f'{w}x{h}')
     cx, cy = K[0, 2], K[1, 2]
     if not (0 <= cx <= w and 0 <= cy <= h):
         raise ValueError(f'K does not match the image: principal point ({cx:g}, {cy:g}) lies '
                          f'outside the {w}x{h} image')
+    return w, h
+
+
+def check_image(image, shape=None):
+    """Raise ValueError unless ``image`` is a 2-D uint8 array of at least 8x8 (and ``shape``)."""
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f'image must be a numpy array, got {type(image).__name__}')
+    if image.ndim != 2:
+        raise ValueError(f'image must be single-channel 2-D (H, W), got shape {image.shape}')
+    if image.size == 0 or min(image.shape) < MIN_IMAGE_SIDE:
+        raise ValueError(f'image is empty or too small: shape {image.shape}')
+    if image.dtype != np.uint8:
+        raise ValueError(f'image must be uint8, got dtype {image.dtype}')
+    if shape is not None and image.shape != tuple(shape):
+        raise ValueError(f'image shape {image.shape} differs from the tracker image shape '
+                         f'{tuple(shape)}')
 
 
 class Camera:
-    """Pinhole + plumb_bob camera: distortion to and from undistorted pixel coordinates."""
+    """Pinhole + plumb_bob camera (optionally with its image size): project, distort, undistort.
 
-    def __init__(self, K, D=None):
-        """Validate and store K (3x3) and D (plumb_bob, None = no distortion)."""
-        self.K, self.D = check_camera(K, D)
+    Attributes:
+        K (3, 3), D (5,): validated intrinsics and distortion; size: (w, h) or None.
+        f = (fx, fy), c = (cx, cy); distorted: D is not all zero.
+    """
+
+    def __init__(self, K, D=None, size=None):
+        """Validate (:func:`check_camera`) and store K, D and the optional size (w, h)."""
+        self.K, self.D, self.size = check_camera(K, D, size)
         self.distorted = bool(np.any(self.D != 0))
         self.f = np.array([self.K[0, 0], self.K[1, 1]])
         self.c = self.K[:2, 2].copy()
 
+    def check_size(self, size):
+        """Return (w, h) as ints; ValueError unless an image of that size fits this camera."""
+        return _check_size(self.K, size)
+
+    # -- pixel <-> normalized (no distortion)
+
     def normalized(self, u):
-        """Undistorted pixels (N, 2) -> normalized image coordinates (N, 2)."""
+        """Undistorted pixels (N, 2) -> normalized image coordinates (N, 2): K^-1 (u, 1)."""
         return (u - self.c) / self.f
+
+    def pixels(self, xy):
+        """Map normalized image coordinates (N, 2) to pixel coordinates (N, 2): K (x, y, 1)."""
+        return xy * self.f + self.c
+
+    # -- with distortion
 
     def distort(self, u):
         """Undistorted pixels (N, 2) -> raw (distorted) pixels (N, 2), as cv2.projectPoints."""
@@ -82,10 +126,14 @@ class Camera:
         rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
         yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], 1) * self.f + self.c
+        return self.pixels(np.stack([xd, yd], 1))
 
     def undistort(self, px, normalized=False, accurate=False):
-        """Raw pixels (N, 2) -> undistorted pixels (or normalized coordinates) (N, 2)."""
+        """Raw pixels (N, 2) -> undistorted pixels (or normalized coordinates) (N, 2).
+
+        cv2.undistortPoints' fixed-point iteration: 10 iterations (eps 1e-6) by default, to
+        convergence (40, 1e-12) with ``accurate``.
+        """
         px = np.asarray(px, dtype=np.float64)
         if not self.distorted:
             return self.normalized(px) if normalized else px
@@ -93,3 +141,13 @@ class Camera:
         out = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.D, P=P,
                                   criteria=_TERM if accurate else _TERM_FAST)
         return out.reshape(-1, 2)
+
+    def project(self, points_cam):
+        """Project (..., 3) camera-frame points to (..., 2) raw (distorted) pixel coordinates."""
+        p = np.asarray(points_cam, dtype=float)
+        shape = p.shape[:-1]
+        p = p.reshape(-1, 3)
+        if p.shape[0] == 0:
+            return np.zeros(shape + (2,))
+        uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self.K, self.D)
+        return uv.reshape(shape + (2,))

@@ -1,7 +1,8 @@
 """Synthetic camera images of 3D line segments, for testing and benchmarking the line tracker.
 
 Segments are given in the camera optical frame (REP-103: z forward, x right, y down) and
-projected through a pinhole camera K with OpenCV plumb_bob distortion D (k1 k2 p1 p2 k3).
+projected by the tracker's camera model (:class:`~.camera.Camera`: pinhole K, plumb_bob
+distortion D = k1 k2 p1 p2 k3).
 Each segment is sampled densely in 3D so that distorted lines curve as they should, drawn as an
 antialiased bar (analytic distance-based coverage) over a seeded low-contrast texture,
 optionally covered by an occluder, then blurred and corrupted with Gaussian noise.
@@ -14,29 +15,14 @@ import functools
 import cv2
 import numpy as np
 
+from .camera import Camera
+
 #: Segment parts closer than this to the camera plane (m) are clipped away before projection.
 NEAR_PLANE = 0.05
 #: Supersampling factor of the occluder coverage canvas (antialiasing).
 SUPERSAMPLE = 4
 #: Fixed-point bits used when drawing on the canvas (sub-canvas-pixel placement).
 _SHIFT = 4
-
-
-def _check_camera(K, D):
-    """Return (K, D) as float arrays, raising ValueError on bad shapes or values."""
-    K = np.asarray(K, dtype=float)
-    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
-        raise ValueError(f'K must be a finite 3x3 matrix, got shape {K.shape}')
-    if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]):
-        raise ValueError('K must be a pinhole matrix [[fx,s,cx],[0,fy,cy],[0,0,1]] with '
-                         'fx, fy > 0')
-    D = np.zeros(5) if D is None else np.asarray(D, dtype=float).ravel()
-    if D.size == 0:
-        D = np.zeros(5)
-    if D.size not in (4, 5) or not np.all(np.isfinite(D)):
-        raise ValueError(f'D must hold 4 or 5 finite plumb_bob coefficients '
-                         f'(k1 k2 p1 p2 [k3]), got {D.size}')
-    return K, D
 
 
 def _check_segments(segments_cam):
@@ -82,40 +68,28 @@ def clip_near(segments_cam, near=NEAR_PLANE):
     return seg[keep], keep
 
 
-def project_points(points_cam, K, D=None):
-    """Project (..., 3) camera-frame points to (..., 2) distorted pixel coordinates."""
-    K, D = _check_camera(K, D)
-    p = np.asarray(points_cam, dtype=float)
-    shape = p.shape[:-1]
-    p = p.reshape(-1, 3)
-    if p.shape[0] == 0:
-        return np.zeros(shape + (2,))
-    uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), K, D)
-    return uv.reshape(shape + (2,))
-
-
-def _polylines_px(segments_cam, K, D, size, near):
-    """Distorted pixel polylines of the segments (list of (M, 2) arrays)."""
+def _polylines_px(segments_cam, cam, near):
+    """Distorted pixel polylines of the segments seen by ``cam`` (list of (M, 2) arrays)."""
     seg, _ = clip_near(segments_cam, near)
     if seg.shape[0] == 0:
         return []
-    w, h = size
-    distorted = bool(np.any(D != 0))
+    w, h = cam.size
+    distorted = cam.distorted
     # normalized radius beyond which the polynomial model is no longer trusted (it folds back)
     corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], float)
-    r_lim = 1.5 * np.max(np.linalg.norm((corners - K[:2, 2]) / np.diag(K)[:2], axis=1))
+    r_lim = 1.5 * np.max(np.linalg.norm(cam.normalized(corners), axis=1))
     lines = []
     for a, b in seg:   # a handful of segments: per-segment loop is fine here
         if distorted:
             ua, ub = a[:2] / a[2], b[:2] / b[2]
-            n = int(np.clip(np.linalg.norm((ua - ub) * np.diag(K)[:2]) / 2.0, 2, 4000))
+            n = int(np.clip(np.linalg.norm((ua - ub) * cam.f) / 2.0, 2, 4000))
             t = np.linspace(0.0, 1.0, n + 1)[:, None]
         else:
             t = np.array([[0.0], [1.0]])
         pts = a + t * (b - a)
         xn = pts[:, :2] / pts[:, 2:3]
         good = np.linalg.norm(xn, axis=1) < r_lim if distorted else np.ones(len(pts), bool)
-        uv = project_points(pts, K, D)
+        uv = cam.project(pts)
         # split into runs of trusted samples
         idx = np.flatnonzero(good)
         if idx.size < 2:
@@ -221,7 +195,8 @@ def render_lines(segments_cam, K, D=None, size=(640, 480), rng=None, noise_sigma
     Args:
         segments_cam: (N, 2, 3) segment endpoints in the camera optical frame (m).
         K: 3x3 pinhole intrinsics; D: plumb_bob distortion (k1 k2 p1 p2 [k3]) or None.
-        size: (width, height) in pixels.
+        size: (width, height) in pixels, at least 8x8 with the principal point inside
+            (:class:`~.camera.Camera` checks all three).
         rng: numpy Generator, int seed or None (None = seed 0, so output is deterministic).
         noise_sigma: std of additive Gaussian noise (grey levels).
         blur_px: sigma of the Gaussian blur (pixels), 0 disables it.
@@ -237,10 +212,8 @@ def render_lines(segments_cam, K, D=None, size=(640, 480), rng=None, noise_sigma
     Returns:
         (h, w) uint8 image.
     """
-    K, D = _check_camera(K, D)
-    w, h = (int(v) for v in size)
-    if w <= 0 or h <= 0:
-        raise ValueError(f'size must be positive (width, height), got {size}')
+    cam = Camera(K, D, size)
+    w, h = cam.size
     if line_width <= 0:
         raise ValueError('line_width must be positive')
     if isinstance(background, str):
@@ -256,7 +229,7 @@ def render_lines(segments_cam, K, D=None, size=(640, 480), rng=None, noise_sigma
         if img.shape != (h, w):
             raise ValueError(f'background array must have shape {(h, w)}, got {img.shape}')
     img = img.astype(np.float32, copy=True)
-    lines = _polylines_px(segments_cam, K, D, (w, h), near)
+    lines = _polylines_px(segments_cam, cam, near)
     if lines:
         a = _bar_coverage(lines, (w, h), line_width)
         img += a * ((background_level + contrast) - img)

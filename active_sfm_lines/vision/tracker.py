@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .camera import Camera, check_camera_image, check_image
+from .camera import Camera, check_image
 from .detect import SegmentDetector
 from .edges import EdgeSearch
 from .fit import irls_line, plane_normal
@@ -340,16 +340,16 @@ class LineTracker:
     """Tracks several lines with persistent ids; re-acquires lost ones with a local LSD."""
 
     def __init__(self, K, D=None, params=None, image_size=None):
-        """Set the camera (K 3x3, plumb_bob D) and parameters; image_size = (w, h) optional."""
-        self.cam = Camera(K, D)
+        """Set the camera (K 3x3, plumb_bob D) and parameters; image_size = (w, h) optional.
+
+        Without ``image_size`` the first image sets it. See :class:`~.camera.Camera` for the
+        checks (ValueError).
+        """
+        self.cam = Camera(K, D, image_size)
         self.params = params or TrackerParams()
         self.edges = EdgeSearch(self.params)
         self.detector = SegmentDetector()
-        self.shape = None
-        if image_size is not None:
-            w, h = (int(v) for v in image_size)
-            check_camera_image(self.cam.K, (h, w))
-            self.shape = (h, w)
+        self.shape = None if self.cam.size is None else self.cam.size[::-1]    # (h, w)
         self.lines = {}          # id -> MovingEdgeLine (tracked or lost)
         self._next_id = 0
 
@@ -358,7 +358,7 @@ class LineTracker:
     def _check(self, image):
         check_image(image, self.shape)
         if self.shape is None:
-            check_camera_image(self.cam.K, image.shape)
+            self.cam.check_size(image.shape[::-1])
             self.shape = image.shape
 
     def _new_line(self, seg, polarity, track_id=-1):

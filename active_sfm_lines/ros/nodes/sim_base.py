@@ -24,7 +24,7 @@ from visualization_msgs.msg import MarkerArray
 
 from .common import declare, declare_extrinsic, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from .. import msgs
-from ...sim.world import CameraModel, Occluder, SimWorld
+from ...sim.world import Occluder, SimCamera, SimWorld
 
 
 class SimBaseNode(Node):
@@ -94,8 +94,8 @@ class SimBaseNode(Node):
             if len(k) != 4:
                 raise ValueError(f'camera_k must be fx fy cx cy, got {list(k)}')
             K = [[k[0], 0.0, k[2]], [0.0, k[1], k[3]], [0.0, 0.0, 1.0]]
-            self.camera = CameraModel(K, list(dist), (width, height), noise, blur,
-                                      texture_seed=kw['seed'])
+            self.camera = SimCamera(K, list(dist), (width, height), noise, blur,
+                                    texture_seed=kw['seed'])
             if any(occ_rect):
                 self.occluder = Occluder(list(occ_rect), list(occ_win))
         self.t0 = None
