@@ -14,6 +14,7 @@ from active_sfm_lines.vision.tracker import LineTracker, MovingEdgeLine, Tracker
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 CAM = Camera(K)
 D_BARREL = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
+K_SKEW = K + np.array([[0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])   # s = 5 px
 N_FRAMES = 60
 HIDDEN = range(20, 35)          # 15 frames = 0.5 s at 30 Hz
 HIDDEN_LINE = 1
@@ -82,6 +83,71 @@ def test_render_clips_near_plane_and_draws_occluder():
     assert img[300:480, 318:323].min() < 100             # the visible part is drawn
     with pytest.raises(ValueError, match='shape'):
         render_lines(np.zeros((2, 3)), K)
+
+
+def test_render_applies_skew():
+    """A vertical 3D line images as u = cx + s (v - cy) / fy: the renderer uses K[0, 1]."""
+    seg = np.array([[[0.0, -0.35, 1.0], [0.0, 0.35, 1.0]]])
+    flat = render_lines(seg, K_SKEW, noise_sigma=0, blur_px=0, background='flat')
+    for v in (60, 240, 420):
+        dark = 150.0 - flat[v].astype(float)
+        centre = (dark * np.arange(640)).sum() / dark.sum()
+        assert abs(centre - (320.0 + 5.0 * (v - 240.0) / 600.0)) < 0.02, v
+
+
+# ----------------------------------------------------------------------------- camera
+
+@pytest.mark.parametrize('D', [None, D_BARREL])
+def test_skew_camera_projects_and_undistorts_with_k(D):
+    """Camera with K[0, 1] = s: pixel = K (x_d, 1); undistort inverts it (OpenCV drops s)."""
+    rng = np.random.default_rng(1)
+    P = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5], (50, 3))
+    xn = P[:, :2] / P[:, 2:]
+    cam = Camera(K_SKEW, D)
+    px = cam.project(P)
+    plain = Camera(K, D).project(P)          # the same camera without skew
+    assert np.allclose(px[:, 1], plain[:, 1], rtol=0, atol=1e-9)
+    assert np.allclose(px[:, 0] - plain[:, 0], 5.0 * (plain[:, 1] - 240.0) / 600.0,
+                       rtol=0, atol=1e-9)
+    if D is None:
+        assert np.allclose(px, xn @ K_SKEW[:2, :2].T + K_SKEW[:2, 2], rtol=0, atol=1e-9)
+    assert np.allclose(cam.undistort(px, normalized=True, accurate=True), xn, rtol=0,
+                       atol=1e-9)
+    und = cam.undistort(px, accurate=True)                 # undistorted pixels K (x, 1)
+    assert np.allclose(und, xn @ K_SKEW[:2, :2].T + K_SKEW[:2, 2], rtol=0, atol=1e-6)
+    assert np.allclose(cam.normalized(und), xn, rtol=0, atol=1e-9)
+    assert np.allclose(cam.distort(und), px, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize('D', [None, D_BARREL])
+def test_skew_normal_from_points_exact(D):
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        P1 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
+        P2 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
+        px = Camera(K_SKEW, D).project(P1 + np.linspace(0, 1, 15)[:, None] * (P2 - P1))
+        h = normal_from_points(px, K_SKEW, D)
+        h_true = true_normals([[P1, P2]])[0]
+        assert h @ h_true > 0 and np.linalg.norm(np.cross(h, h_true)) < 1e-10
+
+
+@pytest.mark.parametrize('D', [None, D_BARREL])
+def test_skew_tracking_accuracy_and_ignoring_skew_fails(seq, D):
+    """Skewed camera (5 px): tracked with K_SKEW, as accurate as without skew; K without it fails.
+
+    Dropping K[0, 1] is what OpenCV's projectPoints and undistortPoints would do.
+    """
+    sub = seq[::3]
+    rng = np.random.default_rng(7)
+    frames = [render_lines(s, K_SKEW, D, rng=rng, noise_sigma=5.0, blur_px=1.0) for s in sub]
+    _, outs, rows = run_tracker(frames, sub, D, tracker=LineTracker(K_SKEW, D))
+    assert all(len(o.ids) == 3 for o in outs)
+    err = np.array([r[3] for r in rows])
+    assert np.median(err) <= 1e-3, f'median angle {np.median(err):.2e} rad'
+    first = {i: line for f, i, line, _ in rows if f == 0}
+    assert all(first[i] == line for _, i, line, _ in rows)
+    _, _, rows = run_tracker(frames, sub, D, tracker=LineTracker(K, D))
+    assert np.median([r[3] for r in rows]) > 2e-3
 
 
 # ----------------------------------------------------------------------------- normals
@@ -254,10 +320,11 @@ def test_bad_input_raises_value_error():
         LineTracker(np.diag([600.0, -600.0, 1.0]))
     with pytest.raises(ValueError, match='plumb_bob'):
         LineTracker(K, D=[0.1, 0.2, 0.3])
-    K_skew = K.copy()
-    K_skew[0, 1] = 1.0
-    with pytest.raises(ValueError, match='zero skew'):
-        LineTracker(K_skew)
+    K_low = K.copy()
+    K_low[1, 0] = 1.0
+    with pytest.raises(ValueError, match=r'\[0, fy, cy\]'):
+        LineTracker(K_low)
+    assert LineTracker(K_SKEW).cam.skew == 5.0          # skew is supported (test_skew_*)
     with pytest.raises(ValueError, match='does not match the image'):
         LineTracker(K).update(np.zeros((200, 200), np.uint8))   # cx = 320 outside a 200 px
     with pytest.raises(ValueError, match='does not match the image'):

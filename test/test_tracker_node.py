@@ -226,3 +226,25 @@ def test_sim_base_image_mode_publishes_images_not_normals():
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_session_accepts_and_uses_a_skewed_camera_info():
+    """Track with a CameraInfo K of skew K[0, 1] = 5 px (the sim renders with it too)."""
+    from active_sfm_lines.ros.tracker_io import Dropped, TrackerSession
+    from active_sfm_lines.vision.tracker import TrackerParams
+    K = SimCamera().K.copy()
+    K[0, 1] = 5.0
+    world, cam = SimWorld(n_lines=3), SimCamera(K)
+    session = TrackerSession(TrackerParams(), endpoints=world.image_endpoints(cam))
+    assert session.set_camera_info(_info(cam, 1.0)) == 'new'
+    assert session.camera[0][0, 1] == 5.0
+    truth = true_normals(world.segments_cam())
+    for k in range(3):
+        _, _, out, _, cloud = session.process(_image(world, cam, 1.0 + k / 30))
+        ids, h = msgs.cloud_to_normals(cloud)
+        assert ids.tolist() == [0, 1, 2]
+        assert np.arccos(np.clip(np.abs(np.sum(h * truth, 1)), 0, 1)).max() < 2e-3
+    K_bad = K.copy()
+    K_bad[1, 0] = 1.0                    # not a pinhole K: refused, with the expected form
+    with pytest.raises(Dropped, match=r'\[0, fy, cy\]'):
+        session.set_camera_info(_info(cam, 2.0, K=K_bad))

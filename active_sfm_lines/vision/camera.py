@@ -6,7 +6,13 @@ distorts them to x_d, and the raw pixel is K (x_d, 1). *Undistorted pixels* are 
 stay straight there, and the pixel line l through them gives the interpretation-plane normal
 h = normalize(K^T l).
 
-Skew. ``K[0, 1]`` must be 0: OpenCV's projectPoints and undistortPoints ignore it.
+Skew. ``K[0, 1]`` = s (the skew of a CameraInfo from a calibrator that estimates it, e.g.
+Bouguet's / MATLAB's alpha_c fx) is supported: the pixel is u = fx x_d + s y_d + cx,
+v = fy y_d + cy. OpenCV's projectPoints and undistortPoints silently drop K[0, 1], so they are
+called with the zero-skew matrix K0 and the skew is applied as the pixel shear
+u = u0 + s (v - cy) / fy (K = S K0); with s = 0 the shear is skipped and the OpenCV calls are
+exactly those of a plain pinhole camera. ``K[1, 0]``, ``K[2, 0]``, ``K[2, 1]`` must be 0 and
+``K[2, 2]`` 1.
 
 Only numpy and OpenCV (no rclpy).
 """
@@ -24,7 +30,7 @@ _TERM_FAST = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 10, 1e-6)
 def check_camera(K, D=None, size=None):
     """Validate a camera; return (K (3, 3), D (5,), size) as float64 arrays and (w, h) or None.
 
-    K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 and finite entries; D
+    K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 and finite entries; D
     holds 4 or 5 finite plumb_bob coefficients (k1 k2 p1 p2 [k3]; None or empty = none, 4 are
     padded with k3 = 0); ``size`` = (width, height), if given, must be at least 8x8 with the
     principal point inside the image (a K calibrated for another resolution, or a swapped
@@ -36,10 +42,7 @@ def check_camera(K, D=None, size=None):
     if not np.all(np.isfinite(K)):
         raise ValueError('K contains non-finite values')
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0]:
-        raise ValueError('K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0')
-    if K[0, 1]:
-        # OpenCV's distortion functions ignore the skew term, so it would be inconsistent
-        raise ValueError('K must have zero skew (K[0, 1] = 0), as OpenCV distortion assumes')
+        raise ValueError('K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0')
     D = np.zeros(5) if D is None else np.asarray(D, dtype=float).ravel()
     if D.size == 0:
         D = np.zeros(5)
@@ -89,7 +92,7 @@ class Camera:
 
     Attributes:
         K (3, 3), D (5,): validated intrinsics and distortion; size: (w, h) or None.
-        f = (fx, fy), c = (cx, cy); distorted: D is not all zero.
+        f = (fx, fy), c = (cx, cy), skew = K[0, 1]; distorted: D is not all zero.
     """
 
     def __init__(self, K, D=None, size=None):
@@ -98,6 +101,11 @@ class Camera:
         self.distorted = bool(np.any(self.D != 0))
         self.f = np.array([self.K[0, 0], self.K[1, 1]])
         self.c = self.K[:2, 2].copy()
+        self.skew = float(self.K[0, 1])
+        self._K0 = self.K
+        if self.skew:
+            self._K0 = self.K.copy()
+            self._K0[0, 1] = 0.0
 
     def check_size(self, size):
         """Return (w, h) as ints; ValueError unless an image of that size fits this camera."""
@@ -107,11 +115,24 @@ class Camera:
 
     def normalized(self, u):
         """Undistorted pixels (N, 2) -> normalized image coordinates (N, 2): K^-1 (u, 1)."""
-        return (u - self.c) / self.f
+        if not self.skew:
+            return (u - self.c) / self.f
+        xy = (u - self.c) / self.f
+        xy[:, 0] -= (self.skew / self.f[0]) * xy[:, 1]
+        return xy
 
     def pixels(self, xy):
         """Map normalized image coordinates (N, 2) to pixel coordinates (N, 2): K (x, y, 1)."""
-        return xy * self.f + self.c
+        u = xy * self.f + self.c
+        if self.skew:
+            u[:, 0] += self.skew * xy[:, 1]
+        return u
+
+    def _shear(self, u0, sign=1.0):
+        """Zero-skew pixels (N, 2) -> pixels of K (sign -1: the inverse), a new array."""
+        u = np.array(u0, dtype=np.float64)
+        u[:, 0] += sign * (self.skew / self.f[1]) * (u[:, 1] - self.c[1])
+        return u
 
     # -- with distortion
 
@@ -137,10 +158,12 @@ class Camera:
         px = np.asarray(px, dtype=np.float64)
         if not self.distorted:
             return self.normalized(px) if normalized else px
-        P = None if normalized else self.K
-        out = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.D, P=P,
-                                  criteria=_TERM if accurate else _TERM_FAST)
-        return out.reshape(-1, 2)
+        if self.skew:
+            px = self._shear(px, -1.0)
+        P = None if normalized else self._K0
+        out = cv2.undistortPoints(px.reshape(-1, 1, 2), self._K0, self.D, P=P,
+                                  criteria=_TERM if accurate else _TERM_FAST).reshape(-1, 2)
+        return self._shear(out) if self.skew and not normalized else out
 
     def project(self, points_cam):
         """Project (..., 3) camera-frame points to (..., 2) raw (distorted) pixel coordinates."""
@@ -149,5 +172,8 @@ class Camera:
         p = p.reshape(-1, 3)
         if p.shape[0] == 0:
             return np.zeros(shape + (2,))
-        uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self.K, self.D)
+        uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self._K0, self.D)
+        uv = uv.reshape(-1, 2)
+        if self.skew:
+            uv = self._shear(uv)
         return uv.reshape(shape + (2,))

@@ -82,7 +82,7 @@ def normal_from_points(points_px, K, D=None, weights=None):
 
     Args:
         points_px: (N, 2) raw pixel coordinates, N >= 2, not all equal.
-        K: 3x3 intrinsics. D: plumb_bob coefficients or None.
+        K: 3x3 intrinsics (skew allowed). D: plumb_bob coefficients or None.
         weights: optional (N,) non-negative weights.
 
     Returns:

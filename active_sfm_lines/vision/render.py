@@ -1,8 +1,8 @@
 """Synthetic camera images of 3D line segments, for testing and benchmarking the line tracker.
 
 Segments are given in the camera optical frame (REP-103: z forward, x right, y down) and
-projected by the tracker's camera model (:class:`~.camera.Camera`: pinhole K, plumb_bob
-distortion D = k1 k2 p1 p2 k3).
+projected by the tracker's camera model (:class:`~.camera.Camera`: pinhole K, skew included,
+plumb_bob distortion D = k1 k2 p1 p2 k3).
 Each segment is sampled densely in 3D so that distorted lines curve as they should, drawn as an
 antialiased bar (analytic distance-based coverage) over a seeded low-contrast texture,
 optionally covered by an occluder, then blurred and corrupted with Gaussian noise.
@@ -194,7 +194,8 @@ def render_lines(segments_cam, K, D=None, size=(640, 480), rng=None, noise_sigma
 
     Args:
         segments_cam: (N, 2, 3) segment endpoints in the camera optical frame (m).
-        K: 3x3 pinhole intrinsics; D: plumb_bob distortion (k1 k2 p1 p2 [k3]) or None.
+        K: 3x3 pinhole intrinsics (skew allowed); D: plumb_bob distortion (k1 k2 p1 p2 [k3])
+            or None.
         size: (width, height) in pixels, at least 8x8 with the principal point inside
             (:class:`~.camera.Camera` checks all three).
         rng: numpy Generator, int seed or None (None = seed 0, so output is deterministic).
