@@ -8,8 +8,9 @@ from active_sfm_lines.core.supervisor import Controller
 from active_sfm_lines.sim.world import Occluder, SimCamera, SimWorld
 from active_sfm_lines.vision.camera import Camera
 from active_sfm_lines.vision.fit import normal_from_points
-from active_sfm_lines.vision.render import demo_sequence, render_lines, true_normals
+from active_sfm_lines.vision.render import demo_sequence, render_lines
 from active_sfm_lines.vision.tracker import LineTracker, MovingEdgeLine, TrackerParams
+from vision_helpers import true_normals
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 CAM = Camera(K)

@@ -12,7 +12,7 @@ from std_msgs.msg import Header
 
 from active_sfm_lines.ros import msgs
 from active_sfm_lines.sim.world import SimCamera, SimWorld
-from active_sfm_lines.vision.render import true_normals
+from vision_helpers import true_normals
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -22,8 +22,7 @@ unchanged.
 import numpy as np
 
 from ..core.extrinsic import Extrinsic
-from ..core.geometry import (binormalized_from_euclidean, check_finite, se3_exp, transform_line,
-                             yaw_matrix)
+from ..core.geometry import binormalized_from_euclidean, check_finite, se3_exp, transform_line
 from ..core.simulation import board_lines, perturb_normals
 from ..vision.camera import Camera
 
@@ -209,8 +208,3 @@ class SimWorld:
     def world_lines(self):
         """World lines (d, n) in odom."""
         return self.d_w.copy(), self.n_w.copy()
-
-
-def yaw_pose(x, y, yaw):
-    """Rotation and translation of a planar pose (helper for plots and tests)."""
-    return yaw_matrix(yaw), np.array([x, y, 0.0])

@@ -36,21 +36,6 @@ def _check_segments(segments_cam):
     return seg
 
 
-def true_normals(segments_cam):
-    """Return the unit interpretation-plane normals h = normalize(P1 x P2), shape (N, 3).
-
-    ``segments_cam`` is (N, 2, 3) in the camera optical frame.
-
-    Raises ValueError for a segment whose line passes through the optical centre (h undefined).
-    """
-    seg = _check_segments(segments_cam)
-    h = np.cross(seg[:, 0], seg[:, 1])
-    nrm = np.linalg.norm(h, axis=1)
-    if np.any(nrm < 1e-12):
-        raise ValueError('a segment lies on a line through the optical centre: h is undefined')
-    return h / nrm[:, None]
-
-
 def clip_near(segments_cam, near=NEAR_PLANE):
     """Clip (N, 2, 3) segments to z >= near; return the kept segments and a keep mask."""
     seg = _check_segments(segments_cam).copy()
@@ -247,12 +232,7 @@ def render_lines(segments_cam, K, D=None, size=(640, 480), rng=None, noise_sigma
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def render_lines_bgr(*args, **kwargs):
-    """Render like :func:`render_lines` but return a 3-channel BGR uint8 image."""
-    return cv2.cvtColor(render_lines(*args, **kwargs), cv2.COLOR_GRAY2BGR)
-
-
-def yaw_pose(x_shift, yaw):
+def _yaw_pose(x_shift, yaw):
     """Camera pose (R, t) in the world after a sideways shift (m) and a yaw about camera y.
 
     The world frame is the first camera optical frame; yaw > 0 turns the camera towards +x.
@@ -281,6 +261,6 @@ def demo_sequence(n_frames=60, shift=0.2, yaw_deg=-4.0, segments_world=None):
     u = 0.5 - 0.5 * np.cos(np.pi * np.arange(n_frames) / max(n_frames - 1, 1))
     out = np.empty((n_frames,) + seg_w.shape)
     for i, s in enumerate(u):   # per-frame loop in a test helper, not a hot path
-        R, t = yaw_pose(shift * s, np.deg2rad(yaw_deg) * s)
+        R, t = _yaw_pose(shift * s, np.deg2rad(yaw_deg) * s)
         out[i] = (seg_w - t) @ R   # P_c = R^T (P_w - t), row-vector form
     return out

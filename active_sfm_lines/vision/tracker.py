@@ -165,7 +165,6 @@ class MovingEdgeLine:
         self.lost = False
         self.frames_lost = 0
         self.n_sites = 0
-        self.n_expected = 0
         self.sites_px = np.zeros((0, 2))
         self.mean_contrast = 0.0
         self.motion = 0.0
@@ -245,7 +244,6 @@ class MovingEdgeLine:
         hi = n_int + E + hi_ext if hi_ext else E + interior[-1]
         pick = (w > 0) & (idx >= lo) & (idx <= hi)
         n_pick = int(pick.sum())
-        self.n_expected = n_int + 1
         if n_pick < max(p.min_sites, p.min_fraction * (n_int + 1)):
             return self._lose()
         Xp = X[pick]
@@ -396,11 +394,6 @@ class LineTracker:
         return line.id
 
     # -- public API
-
-    @property
-    def active_ids(self):
-        """Ids of the lines currently tracked."""
-        return [i for i, ln in self.lines.items() if not ln.lost]
 
     def initialize(self, image, n_lines=3, endpoints=None):
         """Start tracks from LSD on ``image``; return their ids.
