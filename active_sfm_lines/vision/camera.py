@@ -33,8 +33,8 @@ def check_camera(K, D=None, size=None):
     K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 and finite entries; D
     holds 4 or 5 finite plumb_bob coefficients (k1 k2 p1 p2 [k3]; None or empty = none, 4 are
     padded with k3 = 0); ``size`` = (width, height), if given, must be at least 8x8 with the
-    principal point inside the image (a K calibrated for another resolution, or a swapped
-    width and height, is refused). Raises ValueError naming the problem.
+    principal point inside the image (which catches e.g. a K calibrated at a higher
+    resolution). Raises ValueError naming the problem.
     """
     K = np.asarray(K, dtype=float)
     if K.shape != (3, 3):
