@@ -17,7 +17,7 @@ from active_sfm_lines.core.observer import LineObserver
 from active_sfm_lines.core.simulation import SimConfig
 from active_sfm_lines.core.supervisor import Controller
 from active_sfm_lines.params import generate
-from active_sfm_lines.sim.world import CameraModel, SimWorld
+from active_sfm_lines.sim.world import SimCamera, SimWorld
 from active_sfm_lines.vision.tracker import TrackerParams
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -93,7 +93,7 @@ def test_the_cores_have_the_schema_defaults():
     for k in ('lag', 'start_delay', 'odom_noise', 'normal_noise'):
         assert getattr(w, k) == d[k], k
     assert inspect.signature(SimWorld).parameters['seed'].default == d['seed']
-    cam = CameraModel()
+    cam = SimCamera()
     fx, fy, cx, cy = d['camera_k']
     assert np.array_equal(cam.K, [[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
     assert np.array_equal(cam.D, d['camera_d'])

@@ -7,7 +7,7 @@ parameters from them (:mod:`.layers`), and config/*.yaml and the tables of docs/
 generated from them (:mod:`.generate`, ``python -m active_sfm_lines.params``).
 
 The defaults are the tuned values. Where a parameter goes to a ROS-free core (Estimator,
-Controller, SimWorld, CameraModel, TrackerParams), its default is read from that core's
+Controller, SimWorld, SimCamera, TrackerParams), its default is read from that core's
 signature (:func:`_arg`): the value is written once, in the core, and the schema, the YAML
 files and the docs follow it. The paper's own simulation (:class:`core.simulation.SimConfig`)
 has the paper's gains, which are not these.
@@ -21,7 +21,7 @@ import math
 from ..core.estimator import Estimator
 from ..core.extrinsic import Extrinsic
 from ..core.supervisor import Controller
-from ..sim.world import CameraModel, DEFAULT_K, SimWorld
+from ..sim.world import SimCamera, DEFAULT_K, SimWorld
 from ..vision.tracker import TrackerParams
 
 #: Frame names shared by the nodes (REP-105 names).
@@ -222,7 +222,7 @@ SIM_WORLD = (
 )
 
 _K = DEFAULT_K
-_SIZE = _arg(CameraModel, 'size')
+_SIZE = _arg(SimCamera, 'size')
 
 SIM_BASE = SIM_WORLD + (
     Param('odom_rate', 50.0, 'odometry rate (Hz)', 1.0, 1000.0, read_only=True),
@@ -247,9 +247,9 @@ SIM_BASE = SIM_WORLD + (
           'intrinsics fx fy cx cy (px)', read_only=True, group='image'),
     Param('camera_d', [0.0] * 5, 'plumb_bob distortion k1 k2 p1 p2 [k3]', read_only=True,
           lengths=(4, 5), group='image'),
-    Param('image_noise', _arg(CameraModel, 'noise_sigma'), 'image noise std (grey levels)',
+    Param('image_noise', _arg(SimCamera, 'noise_sigma'), 'image noise std (grey levels)',
           0.0, 100.0, read_only=True, group='image'),
-    Param('image_blur', _arg(CameraModel, 'blur_px'),
+    Param('image_blur', _arg(SimCamera, 'blur_px'),
           'Gaussian blur sigma (px), 0 = none', 0.0, 20.0, read_only=True, group='image'),
     Param('segment_length', _arg(SimWorld, 'segment_length'),
           'length (m) of the rendered line segments', 0.05, 10.0, read_only=True,

@@ -26,7 +26,7 @@ from .common import (declare_node, extrinsic, OUT_QOS, result, run, SENSOR_QOS,
                      warn_dropped)
 from .. import msgs
 from ... import params as schema
-from ...sim.world import CameraModel, Occluder, SimWorld
+from ...sim.world import Occluder, SimCamera, SimWorld
 
 
 class SimBaseNode(Node):
@@ -50,8 +50,8 @@ class SimBaseNode(Node):
         self.camera = self.occluder = None
         if self.measurements == 'image':
             K = [[k[0], 0.0, k[2]], [0.0, k[1], k[3]], [0.0, 0.0, 1.0]]
-            self.camera = CameraModel(K, list(dist), (width, height), v['image_noise'],
-                                      v['image_blur'], texture_seed=kw['seed'])
+            self.camera = SimCamera(K, list(dist), (width, height), v['image_noise'],
+                                    v['image_blur'], texture_seed=kw['seed'])
             if any(occ_rect):
                 self.occluder = Occluder(list(occ_rect), list(v['occluder_window']))
         self.t0 = None
