@@ -36,6 +36,8 @@ def _run(stop, t_stop=3.0, duration=4.2):
 
     def wrap_timer(sim, st):
         for tm in sim.timers:
+            if tm is sim.diagnostics.timer:
+                continue
             name = 'odom' if tm.timer_period_ns == 20_000_000 else 'normals'
             orig = tm.callback
 

@@ -1,7 +1,8 @@
 """controller node: eigenvalue-regulation command for an omnidirectional base.
 
 Subscribes ``lines/normals``, ``lines/estimates`` and ``odom``; at ``control_rate`` publishes
-``cmd_vel`` (geometry_msgs/Twist, or TwistStamped if ``stamped``) and ``active_sfm/status``.
+``cmd_vel`` (geometry_msgs/Twist, or TwistStamped if ``stamped``), at most 10 Hz of it
+``active_sfm/status``, and its summary on ``/diagnostics`` (1 Hz).
 The law, the limits and the timeouts are in :class:`active_sfm_lines.controller.Controller`;
 see docs/nodes.md. Publishes a zero command on shutdown.
 """
@@ -19,6 +20,7 @@ from .common import declare_node, extrinsic, OUT_QOS, result, run, SENSOR_QOS, w
 from .. import msgs
 from ... import params as schema
 from ...core.supervisor import Controller
+from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
 
 #: parameters of the core that can be changed at run time
 RUNTIME = tuple(p.name for p in schema.CONTROLLER_CORE if not p.read_only)
@@ -44,9 +46,10 @@ class ControllerNode(Node):
         self.create_subscription(PointCloud2, 'lines/normals', self._on_normals, SENSOR_QOS)
         self.create_subscription(PointCloud2, 'lines/estimates', self._on_estimates, OUT_QOS)
         self.create_subscription(Odometry, 'odom', self._on_odom, SENSOR_QOS)
-        self.last_stamp = None
         self.period = 1.0 / rate
         self.timer = self.create_timer(self.period, self._on_timer)
+        self.last_out, self.status_limit = None, StampThrottle()
+        self.diagnostics = NodeDiagnostics(self, 'control', self._diagnostics, OUT_QOS)
         self.get_logger().info(f'controller ready at {rate:g} Hz')
 
     def _now(self):
@@ -81,7 +84,6 @@ class ControllerNode(Node):
             self._check_frame(msg)
             ids, h = msgs.cloud_to_normals(msg)
             self.core.set_normals(self._now(), ids, h)
-            self.last_stamp = msg.header.stamp
         except ValueError as exc:
             self._drop('normals', exc)
 
@@ -116,8 +118,11 @@ class ControllerNode(Node):
             out = {'u': np.zeros(3), 'state': 'waiting', 'reason': str(exc)}
             self.core.stop('waiting')
         self.publish(out['u'])
-        stamp = self.last_stamp if self.last_stamp is not None else \
-            self.get_clock().now().to_msg()
+        self.last_out = out
+        # the status of the step, stamped with the step's time (node clock), at most 10 Hz
+        stamp = self.get_clock().now().to_msg()
+        if not self.status_limit.due(stamp):
+            return
         vals = {'state': out['state'], 'reason': out['reason'],
                 'cmd': np.asarray(out['u']).tolist()}
         if 'sigma2' in out:
@@ -126,6 +131,17 @@ class ControllerNode(Node):
         self.pub_status.publish(msgs.status_array(
             Header(stamp=stamp, frame_id=self.base_frame), 'controller', 'active_sfm_lines', [],
             level=lvl, message=out['state'], values=vals))
+
+    def _diagnostics(self):
+        """Summary for /diagnostics: the control state; WARN while waiting for inputs."""
+        if self.last_out is None:
+            return WARN, 'no control step yet', {}
+        out = self.last_out
+        u = np.asarray(out['u'], float)
+        values = {'state': out['state'], 'reason': out['reason'], 'cmd': u.tolist(),
+                  'speed': float(np.hypot(u[0], u[1]))}
+        msg = out['state'] + (f": {out['reason']}" if out['reason'] else '')
+        return (WARN if out['state'] == 'waiting' else OK), msg, values
 
     def on_shutdown(self):
         """Publish a zero command before the node goes away."""

@@ -2,7 +2,8 @@
 
 Subscribes ``lines/normals`` (PointCloud2) and ``odom`` (nav_msgs/Odometry, twist in
 base_link); publishes ``lines/estimates`` (PointCloud2, stamp and frame of the normals),
-``lines/markers`` and ``active_sfm/status``. All the work is done by
+``lines/markers`` and ``active_sfm/status`` (at most 10 Hz), and its summary on
+``/diagnostics`` (1 Hz). All the work is done by
 :class:`active_sfm_lines.estimator.Estimator`; see docs/nodes.md.
 """
 
@@ -18,6 +19,7 @@ from .common import (declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result, run,
 from .. import msgs
 from ... import params as schema
 from ...core.estimator import Estimator
+from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
 from ..estimator_io import handle_normals, handle_odom
 
 #: parameters of the core that can be changed at run time, with their ranges
@@ -43,6 +45,9 @@ class EstimatorNode(Node):
         self.create_subscription(PointCloud2, 'lines/normals', self._on_normals, NORMALS_QOS)
         self.create_subscription(Odometry, 'odom', self._on_odom, SENSOR_QOS)
         self.dropped = 0
+        self.n_normals, self.n_reported, self.last_result = 0, 0, None
+        self.status_limit = StampThrottle()
+        self.diagnostics = NodeDiagnostics(self, 'line estimation', self._diagnostics, OUT_QOS)
         self.get_logger().info(f'estimator ready (alpha {self.core.alpha:g})')
 
     def _on_set(self, params):
@@ -83,18 +88,25 @@ class EstimatorNode(Node):
             self._drop('normals', exc)
             return
         self.pub_est.publish(est)        # first: the estimate's latency is what matters
-        if self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period):
+        self.n_normals, self.last_result = self.n_normals + 1, r
+        aux = self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period)
+        # the per-line detail at most 10 Hz of stamps, and not more often than the markers
+        detail = self.status_limit.due(msg.header.stamp, self.aux_period)
+        if aux or detail:
             try:
-                markers = msgs.lines_to_markers(msg.header, r['ids'], r['d'], r['h'], r['l'],
-                                                'estimated', (0.1, 0.4, 1.0, 1.0),
-                                                half_length=self.half_length)
-                status = self._status(msg.header, r)
+                markers = (msgs.lines_to_markers(msg.header, r['ids'], r['d'], r['h'], r['l'],
+                                                 'estimated', (0.1, 0.4, 1.0, 1.0),
+                                                 half_length=self.half_length)
+                           if aux else None)
+                status = self._status(msg.header, r) if detail else None
             except ValueError as exc:
                 self._drop('normals (markers, status)', exc)
                 return
-            self.t_aux = t
-            self.pub_markers.publish(markers)
-            self.pub_status.publish(status)
+            if aux:
+                self.t_aux = t
+                self.pub_markers.publish(markers)
+            if detail:
+                self.pub_status.publish(status)
 
     def _status(self, header, r):
         per_line = []
@@ -112,6 +124,23 @@ class EstimatorNode(Node):
                                          'alpha_final': self.core.alpha_final,
                                          'interval_resets': self.core.resets,
                                          'dropped_messages': self.dropped})
+
+    def _diagnostics(self):
+        """Summary for /diagnostics: WARN without normals since the last report."""
+        fresh, self.n_reported = self.n_normals - self.n_reported, self.n_normals
+        r = self.last_result
+        n = 0 if r is None else len(r['ids'])
+        conv = 0 if r is None else int(np.count_nonzero(r['converged']))
+        failed = 0 if r is None else int(np.count_nonzero(r['failed']))
+        values = {'lines': n, 'converged': conv, 'failed': failed,
+                  'normals_received': self.n_normals, 'dropped_messages': self.dropped,
+                  'interval_resets': self.core.resets, 'alpha': self.core.alpha}
+        if not fresh:
+            return WARN, ('no normals for a period' if self.n_normals
+                          else 'waiting for normals'), values
+        if failed:
+            return WARN, f'{failed} of {n} line(s) failed', values
+        return OK, f'estimating {n} line(s), {conv} converged', values
 
 
 def main(args=None):

@@ -4,7 +4,7 @@ Subscribes ``camera/image_raw`` (sensor-data QoS; mono8, bgr8, rgb8, mono16) and
 ``camera/camera_info``; publishes ``lines/normals`` (one point per tracked line, unit normal
 h in the camera optical frame and the persistent track id; header = the image's header,
 ``camera_frame`` if the image has no frame_id) and, with ``debug_image``, an annotated bgr8
-image (sites, segment, id) on ``lines/debug_image``.
+image (sites, segment, id) on ``lines/debug_image``; its summary on ``/diagnostics`` (1 Hz).
 
 The tracker (:class:`active_sfm_lines.tracker.LineTracker`) starts on the first image that
 has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
@@ -25,6 +25,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from .common import declare_node, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from ... import params as schema
 from ...vision.tracker import TrackerParams
+from ..diagnostics import NodeDiagnostics, OK, WARN
 from ..tracker_io import Dropped, TrackerSession
 
 
@@ -51,6 +52,8 @@ class LineTrackerNode(Node):
         self.session = TrackerSession(self.params, self.n_lines, self.endpoints,
                                       self.camera_frame)
         self.n_published = 0
+        self.n_images, self.n_reported, self.n_tracked = 0, 0, 0
+        self.diagnostics = NodeDiagnostics(self, 'line tracking', self._diagnostics, OUT_QOS)
         self.get_logger().info('line_tracker ready: ' + (
             f'{len(self.endpoints)} line(s) from endpoints' if self.endpoints is not None
             else f'{self.n_lines} longest LSD line(s)'))
@@ -73,6 +76,7 @@ class LineTrackerNode(Node):
             warn_dropped(self, 'camera_info', exc)
 
     def _on_image(self, msg):
+        self.n_images += 1
         try:
             header, gray, out, events, cloud = self.session.process(msg)
         except Dropped as exc:
@@ -88,11 +92,27 @@ class LineTrackerNode(Node):
                                    f'{events["initialised"]}')
         for i in out.reacquired_ids:
             self.get_logger().info(f'line {i} re-acquired')
+        self.n_tracked = len(out.ids)
         if cloud is not None:
             self.pub.publish(cloud)
             self.n_published += 1
         if self.pub_debug is not None:
             self.pub_debug.publish(self._debug_image(header, gray, out))
+
+    def _diagnostics(self):
+        """Summary for /diagnostics: WARN without camera_info, images or tracked lines."""
+        fresh, self.n_reported = self.n_images - self.n_reported, self.n_images
+        values = {'tracked_lines': self.n_tracked, 'images_received': self.n_images,
+                  'normals_published': self.n_published,
+                  'camera_info': self.session.camera is not None}
+        if not fresh:
+            return WARN, ('no images for a period' if self.n_images
+                          else 'waiting for images'), values
+        if self.session.camera is None:
+            return WARN, 'waiting for camera_info', values
+        if not self.n_tracked:
+            return WARN, 'no line tracked', values
+        return OK, f'tracking {self.n_tracked} line(s)', values
 
     def _debug_image(self, header, gray, out):
         """bgr8 image: inlier sites (green), segment (red) and id of each tracked line."""

@@ -11,7 +11,7 @@ of ``segment_length``) at ``image_rate`` on ``camera/image_raw`` (mono8, 640x480
 intrinsics ``camera_k``, distortion ``camera_d``, noise ``image_noise``, blur ``image_blur``,
 optional occluder ``occluder_rect`` during ``occluder_window``) with ``camera/camera_info``
 of the same stamp, and ``ground_truth/lines`` with that stamp too; a line_tracker turns the
-images into ``lines/normals``.
+images into ``lines/normals``. Its summary goes to ``/diagnostics`` (1 Hz).
 """
 
 from geometry_msgs.msg import Twist, TwistStamped
@@ -27,6 +27,7 @@ from .common import (declare_node, extrinsic, OUT_QOS, result, run, SENSOR_QOS,
 from .. import msgs
 from ... import params as schema
 from ...sim.world import CameraModel, Occluder, SimWorld
+from ..diagnostics import NodeDiagnostics, OK
 
 
 class SimBaseNode(Node):
@@ -71,6 +72,7 @@ class SimBaseNode(Node):
             self.create_timer(1.0 / v['image_rate'], self._on_image_timer)
         self.n_normals = 0
         self.add_on_set_parameters_callback(self._on_set)
+        self.diagnostics = NodeDiagnostics(self, 'simulated base', self._diagnostics, OUT_QOS)
         self.get_logger().info(f'sim_base ready: {kw["n_lines"]} line(s) at {kw["distance"]} m, '
                                f'measurements: {self.measurements}')
 
@@ -104,6 +106,13 @@ class SimBaseNode(Node):
             self.t_cmd = self._now().nanoseconds * 1e-9
         except ValueError as exc:
             warn_dropped(self, 'cmd_vel', exc)
+
+    def _diagnostics(self):
+        """Summary for /diagnostics: simulated time, command, velocity, pose."""
+        w = self.world
+        return OK, f'simulating {len(w.ids)} line(s), {self.measurements}', {
+            'time': w.t, 'cmd': w.cmd, 'velocity': w.u, 'position': w.p,
+            'measurements_published': self.n_normals, 'cmd_vel_fresh': self.t_cmd is not None}
 
     def _on_odom_timer(self):
         stamp = self._advance()
