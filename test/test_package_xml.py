@@ -1,6 +1,7 @@
 """package.xml declares what the code imports, and nothing it does not.
 
-Every module imported (anywhere in the file: top level, functions, try blocks) by
+Every module imported (anywhere in the file: top level, functions, try blocks, and
+``pytest.importorskip``) by
 ``active_sfm_lines/`` and ``launch/`` maps to a rosdep key that must be an exec_depend;
 the tests' imports must be exec_depends or test_depends. A ROS package is its module's
 name (checked against the ament index where one is installed); every other module needs
@@ -41,6 +42,10 @@ def imported_modules(paths):
                     names = [a.name for a in node.names]
                 elif isinstance(node, ast.ImportFrom) and node.level == 0:
                     names = [node.module]
+                elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                      and node.func.attr == 'importorskip' and node.args
+                      and isinstance(node.args[0], ast.Constant)):
+                    names = [node.args[0].value]        # pytest.importorskip('module')
                 else:
                     continue
                 for n in names:
@@ -89,6 +94,8 @@ def test_the_scan_sees_every_import():
     for m in ('rclpy', 'numpy', 'rosbags', 'ament_index_python', 'rosgraph_msgs', 'yaml'):
         assert m in found, m
     assert not {'os', 'sys', PACKAGE} & set(found)
+    tests = imported_modules([ROOT / 'test'])
+    assert 'ament_flake8' in tests        # through pytest.importorskip
 
 
 def test_exec_depends_cover_the_code_imports(ament):
