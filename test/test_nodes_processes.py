@@ -7,7 +7,6 @@ controller's last command is zero.
 """
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +29,7 @@ from active_sfm_lines.core.geometry import line_error
 from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
 from active_sfm_lines.ros.loop import config_file
 
+PACKAGE = 'active_sfm_lines'
 NODES = ('sim_base', 'estimator', 'controller')
 #: one line; the base starts moving 3 s after the first command, so that the probe has
 #: discovered every publisher before the error starts to fall (DDS discovery between
@@ -37,16 +37,38 @@ NODES = ('sim_base', 'estimator', 'controller')
 SIM_ARGS = ['-p', 'n_lines:=1', '-p', 'start_delay:=3.0']
 
 
+def _script_dirs():
+    """Where the console scripts may be, in the order they are looked up.
+
+    ``colcon build`` installs them in ``<prefix>/lib/active_sfm_lines`` (setup.cfg), which
+    ``colcon test`` does not put on PATH: the prefix comes from the ament index, then this
+    Python's prefix; ``pip install`` puts them next to the interpreter; then PATH.
+    """
+    dirs = []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        dirs.append(os.path.join(get_package_prefix(PACKAGE), 'lib', PACKAGE))
+    except (ImportError, KeyError, OSError, ValueError):   # not in an index, or none set
+        pass
+    dirs += [os.path.join(sys.prefix, 'lib', PACKAGE), os.path.dirname(sys.executable)]
+    return dirs + os.environ.get('PATH', '').split(os.pathsep)
+
+
 def _script(name):
-    path = os.path.join(os.path.dirname(sys.executable), name)
-    return path if os.path.exists(path) else shutil.which(name)
+    for d in _script_dirs():
+        path = os.path.join(d, name)
+        if d and os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    return None
 
 
 @pytest.fixture
 def processes(tmp_path):
     missing = [n for n in NODES if _script(n) is None]
     if missing:
-        pytest.skip(f'console scripts not installed: {missing} (pip install -e .)')
+        pytest.skip(f'console scripts {missing} not found in {_script_dirs()[:3]} nor on PATH '
+                    "(pip install ., or colcon build and source install/setup.bash)")
+    print('scripts: ' + ', '.join(_script(n) for n in NODES))
     procs = {}
 
     def start(n):
