@@ -30,8 +30,9 @@ Run with the Python of a venv that has the PyPI ROS wheels (``pip install .``)::
    (what requirement-checking entry-point scripts and ``pip check`` look at);
    ``pkg_resources.require`` is reported too (setuptools 65's pkg_resources also misses
    distributions whose dist-info uses the new normalized names, e.g. ruamel_yaml).
-5. Unless --skip-test: ``colcon test`` of test_nodes_processes.py, test_package_xml.py and
-   the launch tests; the process test must pass, not skip (its scripts are not on PATH).
+5. Unless --skip-test: ``colcon test`` of test_nodes_processes.py, test_package_xml.py, the
+   launch tests and the ament lint tests (ament_flake8 and ament_pep257 are in the prefix);
+   the process test must pass, not skip (its scripts are not on PATH), nothing may fail.
 
 Exit status 0 if every check passed. A report is printed; logs are in ``<work>/logs``.
 """
@@ -52,7 +53,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PY = f'python{sys.version_info.major}.{sys.version_info.minor}'
 NODES = ('sim_base', 'estimator', 'controller', 'line_tracker')
 PIP_DEPS = ['numpy', 'opencv-python-headless', 'matplotlib', 'pyyaml', 'rosbags>=0.11',
-            'pytest']
+            'pytest', 'flake8', 'flake8-docstrings']      # the last two: ament_flake8's deps
 PROBE = r'''
 import sys, time
 import rclpy
@@ -163,7 +164,7 @@ def main():
     py = os.path.join(py_venv, 'bin', 'python')
     if not os.path.exists(py):
         run(['python3', '-m', 'venv', py_venv], os.path.join(logs, 'venv.log'))
-        run([py, '-m', 'pip', 'install', '-q'] + PIP_DEPS, os.path.join(logs, 'pip.log'))
+    run([py, '-m', 'pip', 'install', '-q'] + PIP_DEPS, os.path.join(logs, 'pip.log'))
     env = ros_env(prefix, plain)
     bare = {k: v for k, v in env.items() if k != 'PYTHONPATH'}
     code = ('import importlib.util as u, importlib.metadata as m; '
@@ -272,7 +273,7 @@ def main():
     # 5. colcon test: the separate-process test runs (scripts not on PATH) and passes
     if not args.skip_test:
         run(colcon + ['test', '--event-handlers', 'console_direct+', '--pytest-args', '-k',
-                      'nodes_processes or package_xml or launch', '-rs'],
+                      'nodes_processes or package_xml or launch or flake8 or pep257', '-rs'],
             os.path.join(logs, 'colcon-test.log'), env=cenv, cwd=ws, check=False)
         xml = os.path.join(ws, 'build', 'active_sfm_lines', 'pytest.xml')
         cases = {}
