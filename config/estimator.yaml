@@ -35,7 +35,7 @@ estimator:
     # half length (m) of the line segments drawn in lines/markers [0.01 .. 100]
     marker_half_length: 1.0
     # publish lines/markers and active_sfm/status at most once per this stamp interval (s); 0
-    # = with every estimate [0 .. 10]
+    # = markers with every estimate (the status never more often than 0.1 s) [0 .. 10]
     aux_period: 0.1
     # camera optical frame origin in base_link (m), x y z [3 values, read-only]
     camera_xyz: [0.0, 0.0, 0.3]

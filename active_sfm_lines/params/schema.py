@@ -150,7 +150,8 @@ ESTIMATOR = ESTIMATOR_CORE + (
     Param('marker_half_length', 1.0,
           'half length (m) of the line segments drawn in lines/markers', 0.01, 100.0),
     Param('aux_period', 0.1, 'publish lines/markers and active_sfm/status at most once per '
-          'this stamp interval (s); 0 = with every estimate', 0.0, 10.0),
+          'this stamp interval (s); 0 = markers with every estimate (the status never more '
+          'often than 0.1 s)', 0.0, 10.0),
 ) + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
