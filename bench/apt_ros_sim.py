@@ -286,7 +286,7 @@ def main():
         for name, state in sorted(cases.items()):
             print(f'  colcon test: {name}: {state}')
         proc = [s for n, s in cases.items() if 'test_nodes_processes' in n]
-        check(proc == ['passed'], f'colcon test: test_nodes_processes {proc}')
+        check(bool(proc) and set(proc) == {'passed'}, f'colcon test: test_nodes_processes {proc}')
         check(bool(cases) and not [n for n, s in cases.items() if s == 'failed'],
               'colcon test: nothing failed')
     return finish(report)
