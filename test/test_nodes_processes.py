@@ -62,12 +62,16 @@ def _script(name):
     return None
 
 
-@pytest.fixture
-def processes(tmp_path):
-    missing = [n for n in NODES if _script(n) is None]
+def _skip_without(names):
+    missing = [n for n in names if _script(n) is None]
     if missing:
         pytest.skip(f'console scripts {missing} not found in {_script_dirs()[:3]} nor on PATH '
-                    "(pip install ., or colcon build and source install/setup.bash)")
+                    '(pip install ., or colcon build and source install/setup.bash)')
+
+
+@pytest.fixture
+def processes(tmp_path):
+    _skip_without(NODES)
     print('scripts: ' + ', '.join(_script(n) for n in NODES))
     procs = {}
 
@@ -219,8 +223,7 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
 
 def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
     """A wrong type exits 2 with one line; an integer is a double; an unknown name a warning."""
-    if _script('estimator') is None:
-        pytest.skip('console scripts not installed (pip install -e .)')
+    _skip_without(['estimator'])
     bad = tmp_path / 'bad.yaml'
     bad.write_text('estimator:\n  ros__parameters:\n    alpha: abc\n')
     r = subprocess.run([_script('estimator'), '--ros-args', '--params-file', str(bad)],
