@@ -1,4 +1,4 @@
-"""Command-line entry point ``active-sfm-lines`` with subcommands (simulate, montecarlo, demo).
+"""Command-line entry point ``active-sfm-lines`` with subcommands (simulate, montecarlo, demo, track).
 
 Every subcommand accepts ``--json PATH`` and writes a summary there.
 """
@@ -136,6 +136,59 @@ def cmd_demo(a):
     return 0
 
 
+def _overrides(default, items):
+    """NAME=VALUE strings -> dict typed like the fields of the dataclass ``default``."""
+    out = {}
+    for kv in items:
+        name, sep, value = kv.partition('=')
+        if not sep or not hasattr(default, name):
+            raise ValueError(f'--set {kv!r}: expected NAME=VALUE with a TrackerParams field')
+        cur = getattr(default, name)
+        if isinstance(cur, bool):
+            out[name] = value.lower() in ('1', 'true', 'yes', 'on')
+        else:
+            out[name] = type(cur)(value)
+    return out
+
+
+def cmd_track(a):
+    """Track lines in folders of images; print the per-sequence evaluation table (no ROS)."""
+    from .vision import evaluate as ev
+    from .vision.tracker import LineTracker, TrackerParams
+    fx, fy, cx, cy = a.K
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    params = TrackerParams(**_overrides(TrackerParams(), a.set))
+    rows, summary = [], {}
+    for folder in a.dirs:
+        files = ev.image_files(folder)
+        if not files:
+            raise ValueError(f'no images in {folder}')
+        frames = [ev.load_gray(f) for f in files[:a.max_frames or None]]
+        tr, outs, secs = ev.track_sequence(frames, K, a.D, params, a.lines)
+        r = ev.evaluate(frames, outs, secs)
+        name = os.path.basename(os.path.normpath(folder))
+        rows.append((name, r))
+        summary[name] = {k: v for k, v in r.items() if k != 'unsupported'}
+        summary[name]['tracker'] = dict(tr.stats)
+        if a.overlays:
+            import cv2
+            d = os.path.join(a.overlays, name)
+            os.makedirs(d, exist_ok=True)
+            # a second run (deterministic) so that each overlay shows that frame's sites
+            tr2 = LineTracker(K, a.D, params)
+            for f, img in enumerate(frames):
+                if f == 0:
+                    tr2.initialize(img, a.lines)
+                out = tr2.update(img)
+                cv2.imwrite(os.path.join(d, f'overlay.{f:04d}.png'), ev.overlay(img, out, tr2))
+    print(ev.format_table(rows))
+    for name, r in rows:
+        if r['unexplained_jumps']:
+            print(f"{name}: unexplained jumps (frame, id, px): {r['unexplained_jumps']}")
+    write_json(a.json, summary)
+    return 0
+
+
 def main(argv=None):
     """Parse arguments and dispatch to a subcommand; exit status 2 on bad input."""
     ap = argparse.ArgumentParser(prog='active-sfm-lines', description=__doc__)
@@ -166,6 +219,21 @@ def main(argv=None):
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser('track', help='track lines in folders of images and evaluate them '
+                                     'against LSD (no ground truth needed)')
+    p.add_argument('dirs', nargs='+', metavar='DIR', help='folder(s) of images, one sequence '
+                   'each (natural file-name order)')
+    p.add_argument('--K', type=float, nargs=4, required=True, metavar=('FX', 'FY', 'CX', 'CY'),
+                   help='pinhole intrinsics in pixels')
+    p.add_argument('--D', type=float, nargs='*', default=None,
+                   help='plumb_bob distortion k1 k2 p1 p2 [k3] (none by default)')
+    p.add_argument('--lines', type=int, default=3, help='n_lines (3)')
+    p.add_argument('--max-frames', type=int, default=0, help='first N frames only (0: all)')
+    p.add_argument('--set', nargs='*', default=[], metavar='NAME=VALUE',
+                   help='TrackerParams overrides, e.g. --set profile=edge search_range=12')
+    p.add_argument('--overlays', metavar='DIR', help='write overlay PNGs per sequence here')
+    p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
+    p.set_defaults(func=cmd_track)
     from .bags import cli as bag_cli
     bag_cli.register(sub)
     a = ap.parse_args(argv)

@@ -86,6 +86,8 @@ class TrackerParams:
             per px of distance to the predicted position.
         min_sites: a line with fewer inlier sites is lost at once.
         min_good_ratio: good-site ratio below which a frame is weak (line not reported).
+        max_scale: a frame whose inliers scatter more than this (robust scale, px) about the
+            fitted line is weak too (a curved or textured edge is not a straight line).
         weak_frames: a line weak for more consecutive frames than this is lost.
         min_length: a line shorter than this is lost.
         predict: predict each line from its recent motion.
@@ -132,7 +134,8 @@ class TrackerParams:
     max_gap_fraction: float = 0.2
     offset_penalty: float = 2.0
     min_sites: int = 8
-    min_good_ratio: float = 0.5
+    min_good_ratio: float = 0.65
+    max_scale: float = 1.0
     weak_frames: int = 2
     min_length: float = 20.0
     predict: bool = True
@@ -401,7 +404,7 @@ class MovingEdgeLine:
         self.h = h
         self.lost = False
         self.frames_lost = 0
-        if good_ratio < p.min_good_ratio:
+        if good_ratio < p.min_good_ratio or self.scale > p.max_scale:
             self.weak += 1
             if self.weak > p.weak_frames:
                 return self._lose(True)
@@ -618,7 +621,7 @@ class LineTracker:
                 ln = self._new_line(np.asarray(seg, float).ravel(), fam, pol, track_id)
             except ValueError:
                 return None
-            if ln.refine(image) and ln.good_ratio >= need:
+            if ln.refine(image) and ln.good_ratio >= need and ln.scale <= p.max_scale:
                 return ln
         return None
 
@@ -845,7 +848,8 @@ class LineTracker:
         for _ in range(2):
             if not trial.track(image, check=False, n_ext=self.params.refine_extremity_sites):
                 return False
-        if trial.good_ratio < self.params.init_min_good_ratio:
+        if trial.good_ratio < self.params.init_min_good_ratio or \
+                trial.scale > self.params.max_scale:
             return False
         trial.weak = 0
         if self._duplicate(trial, exclude=ln.id) or not self._consistent(ln, trial):
