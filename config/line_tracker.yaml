@@ -20,13 +20,36 @@ line_tracker:
     search_range: 8
     # minimum contrast of a site (grey levels) [0.1 .. 255, read-only]
     threshold: 15.0
-    # 'bar' (thin line) or 'edge' (step edge) [one of bar, edge, read-only]
-    profile: bar
+    # edge model: 'auto' (chosen per line: step edge of either polarity or thin bar), 'edge'
+    # (step edges) or 'bar' (thin lines) [one of auto, bar, edge, read-only]
+    profile: auto
     # bar width (px) [1 .. 30, read-only]
     bar_width: 3.0
     # a line with fewer inlier sites is lost [2 .. 1000, read-only]
     min_sites: 8
+    # good-site ratio (inliers / expected sites) below which a frame is weak: the line is not
+    # published, and lost after weak_frames such frames in a row [0 .. 1, read-only]
+    min_good_ratio: 0.65
+    # weak frames tolerated in a row before a line is lost [0 .. 100, read-only]
+    weak_frames: 2
+    # a frame whose inlier sites scatter more than this about the line (robust scale, px) is
+    # weak [0.05 .. 10, read-only]
+    max_scale: 1.0
+    # sites tried beyond each end per frame: the bound on growth per frame [0 .. 50,
+    # read-only]
+    extremity_sites: 3
+    # without endpoints, while fewer than n_lines lines are valid, LSD on one image tile
+    # every this many frames finds new lines (0: never) [0 .. 1000, read-only]
+    redetect_interval: 2
+    # tiles the image is cut into for re-detection, visited in turn [1 .. 9, read-only]
+    redetect_tiles: 4
+    # a re-detected line is published after this many good frames [0 .. 100, read-only]
+    confirm_frames: 2
+    # a lost line takes its id back only on a candidate within this distance (px) of its
+    # predicted line (the gate grows from reacquire_distance with the frames lost) [1 .. 500,
+    # read-only]
+    reacquire_max_distance: 20.0
     # forget a track lost for this many frames [1 .. 100000, read-only]
-    max_lost_frames: 300
+    max_lost_frames: 90
     # publish an annotated image on lines/debug_image [read-only]
     debug_image: false

@@ -33,7 +33,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = [
     'UNIT_TOL', 'ORTHO_TOL',
-    'normals_to_cloud', 'cloud_to_normals',
+    'normals_to_cloud', 'cloud_to_normals', 'segments_to_cloud', 'cloud_to_segments',
     'estimates_to_cloud', 'cloud_to_estimates',
     'odom_twist', 'odom_pose',
     'stamp_to_sec', 'sec_to_stamp',
@@ -64,6 +64,7 @@ _FLOAT_TYPES = (PointField.FLOAT64, PointField.FLOAT32)
 _ID_TYPES = (PointField.UINT32,)
 
 _NORMAL_FIELDS = ('x', 'y', 'z')
+_SEGMENT_FIELDS = ('x0', 'y0', 'x1', 'y1')
 _EST_FIELDS = ('dx', 'dy', 'dz', 'hx', 'hy', 'hz', 'l')
 
 _INT32_MIN = -2 ** 31
@@ -411,6 +412,35 @@ def normals_to_cloud(header, ids, h, unit_tol=UNIT_TOL):
     ids = _as_ids(ids)
     h = _unit_rows(_as_vec3(h, 'h', len(ids)), 'h', unit_tol, ids)
     return _build_cloud(header, ids, [(c, h[:, k]) for k, c in enumerate(_NORMAL_FIELDS)])
+
+
+def segments_to_cloud(header, ids, endpoints):
+    """Pack tracked segments into a ``lines/segments`` PointCloud2.
+
+    Layout: height 1, width N, packed little-endian: FLOAT64 ``x0 y0 x1 y1`` = segment end
+    points in pixels of the image as received (raw, distorted), UINT32 ``id`` = track id (the
+    same ids as the matching ``lines/normals``).
+
+    :param ids: (N,) unique non-negative integers < 2**32; ``endpoints``: (N, 2, 2) finite.
+    :raises ValueError: on bad shapes, non-finite values or bad ids.
+    """
+    ids = _as_ids(ids)
+    e = np.asarray(endpoints, dtype=float).reshape(-1, 4) if len(ids) else np.zeros((0, 4))
+    if e.shape != (len(ids), 4):
+        raise ValueError(f'endpoints must have shape ({len(ids)}, 2, 2), got '
+                         f'{np.shape(endpoints)}')
+    _check_finite(e, 'endpoints', ids)
+    return _build_cloud(header, ids, [(c, e[:, k]) for k, c in enumerate(_SEGMENT_FIELDS)])
+
+
+def cloud_to_segments(msg):
+    """Parse a ``lines/segments`` PointCloud2: (ids (N,) uint32, endpoints (N, 2, 2))."""
+    spec = {c: _FLOAT_TYPES for c in _SEGMENT_FIELDS}
+    spec['id'] = _ID_TYPES
+    cols = _read_fields(msg, spec)
+    ids = np.asarray(cols['id']).astype(np.uint32)
+    e = np.stack([np.asarray(cols[c], float) for c in _SEGMENT_FIELDS], 1).reshape(-1, 2, 2)
+    return ids, e
 
 
 def cloud_to_normals(msg, unit_tol=UNIT_TOL):

@@ -1,8 +1,8 @@
 """The line tracker's message handling, shared by the line_tracker node and the offline replay.
 
 ROS-free (message classes only, no rclpy): camera_info -> camera, image -> size and stamp
-checks, grey conversion, (re)initialisation, :meth:`tracker.LineTracker.update` and the
-``lines/normals`` cloud. Input to drop raises :class:`Dropped` (a ValueError with a kind, so
+checks, grey conversion, (re)initialisation, :meth:`tracker.LineTracker.update`, the
+``lines/normals`` cloud and the matching ``lines/segments`` cloud. Input to drop raises :class:`Dropped` (a ValueError with a kind, so
 the node can throttle each kind on its own); the node logs, the replay counts.
 """
 
@@ -56,14 +56,15 @@ class TrackerSession:
     def restart(self):
         """Forget the tracker (the next image initialises a new one; ids continue)."""
         if self.tracker is not None:
-            self.next_id = max(self.next_id, self.tracker._next_id)
+            self.next_id = max(self.next_id, self.tracker.next_id)
         self.tracker = None
 
     def process(self, msg):
         """Track one image; return (header, gray, TrackFrame, events, cloud or None).
 
-        ``events``: 'initialised' (list of new ids) and 'all_lost' (every track had been
-        forgotten, so the tracker restarted). The cloud is None when no line is tracked.
+        ``events``: 'initialised' (list of new ids), 'all_lost' (every track had been
+        forgotten, so the tracker restarted) and 'segments' (the ``lines/segments`` cloud of
+        the same lines, or None). The cloud is None when no line is tracked.
         Raises :class:`Dropped` for an image to drop (state unchanged).
         """
         if self.camera is None:
@@ -84,19 +85,19 @@ class TrackerSession:
         if gray.shape != (h, w):
             raise Dropped('image', f'image shape {gray.shape} does not match camera_info')
         self.last_stamp = stamp
-        events = {'initialised': None, 'all_lost': False}
-        if self.tracker is not None and not self.tracker.lines:
+        events = {'initialised': None, 'all_lost': False, 'segments': None}
+        if self.tracker is not None and not self.tracker.lines and not self.tracker.pending:
             events['all_lost'] = True
             self.restart()
         if self.tracker is None:
-            tr = LineTracker(K, D, self.params, image_size=(w, h))
-            tr._next_id = self.next_id
+            tr = LineTracker(K, D, self.params, image_size=(w, h), first_id=self.next_id)
             try:
                 ids = tr.initialize(gray, self.n_lines, self.endpoints)
             except ValueError as exc:
                 raise Dropped('initialisation', f'initialisation failed ({exc}); retrying '
                               'on the next image') from None
-            if not ids:
+            if not ids and not tr.lines and not tr.pending:
+                self.next_id = max(self.next_id, tr.next_id)
                 raise Dropped('initialisation', 'initialisation found no line; retrying on '
                               'the next image')
             self.tracker = tr
@@ -107,6 +108,7 @@ class TrackerSession:
         good = np.all(np.isfinite(out.normals), axis=1) if len(out.ids) else []
         cloud = None
         if len(out.ids) and np.any(good):
-            cloud = msgs.normals_to_cloud(header, out.ids[good].astype(np.uint32),
-                                          out.normals[good])
+            ids = out.ids[good].astype(np.uint32)
+            cloud = msgs.normals_to_cloud(header, ids, out.normals[good])
+            events['segments'] = msgs.segments_to_cloud(header, ids, out.endpoints[good])
         return header, gray, out, events, cloud

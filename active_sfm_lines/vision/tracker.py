@@ -541,6 +541,11 @@ class LineTracker:
         self.stats = {'redetections': 0, 'reacquisitions': 0, 'new_tracks': 0}
 
     @property
+    def pending(self):
+        """Ids of endpoint pairs not locked yet (retried every frame)."""
+        return list(self._pending)
+
+    @property
     def next_id(self):
         """The id the next new track will get (ids are never reused)."""
         return self._next_id

@@ -3,14 +3,18 @@
 Subscribes ``camera/image_raw`` (sensor-data QoS; mono8, bgr8, rgb8, mono16) and
 ``camera/camera_info``; publishes ``lines/normals`` (one point per tracked line, unit normal
 h in the camera optical frame and the persistent track id; header = the image's header,
-``camera_frame`` if the image has no frame_id) and, with ``debug_image``, an annotated bgr8
-image (sites, segment, id) on ``lines/debug_image``; its summary on ``/diagnostics`` (1 Hz).
+``camera_frame`` if the image has no frame_id), ``lines/segments`` (the same lines' segment end
+points ``x0 y0 x1 y1`` in pixels of the image as received, same ids, stamp and frame_id) and,
+with ``debug_image``, an annotated bgr8 image (sites by state, segment, id, good-site ratio) on
+``lines/debug_image``; its summary on ``/diagnostics`` (1 Hz), with each line's quality.
 
 The tracker (:class:`active_sfm_lines.tracker.LineTracker`) starts on the first image that
 has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
 is not empty (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them
 (id i = i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
 tracker starts again with new ids (ids are never reused). A changed camera_info restarts it.
+Without endpoints, while fewer than ``n_lines`` lines are valid, new lines are re-detected
+(new ids).
 
 Bad input is dropped with a throttled warning, never a crash: unsupported encodings, an
 image whose size differs from camera_info, images before any camera_info, duplicate or
@@ -24,6 +28,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from .common import declare_node, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from ... import params as schema
+from ...vision.evaluate import overlay
 from ...vision.tracker import TrackerParams
 from ..diagnostics import NodeDiagnostics, OK, WARN
 from ..tracker_io import Dropped, TrackerSession
@@ -45,6 +50,7 @@ class LineTrackerNode(Node):
         self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if len(ends) else None
         self.params = TrackerParams(**{p.name: v[p.name] for p in schema.TRACKER_TUNING})
         self.pub = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
+        self.pub_segments = self.create_publisher(PointCloud2, 'lines/segments', OUT_QOS)
         self.pub_debug = (self.create_publisher(Image, 'lines/debug_image', OUT_QOS)
                           if self.debug else None)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR_QOS)
@@ -53,6 +59,7 @@ class LineTrackerNode(Node):
                                       self.camera_frame)
         self.n_published = 0
         self.n_images, self.n_reported, self.n_tracked = 0, 0, 0
+        self.quality = {}          # id -> good-site ratio of the last image
         self.diagnostics = NodeDiagnostics(self, 'line tracking', self._diagnostics, OUT_QOS)
         self.get_logger().info('line_tracker ready: ' + (
             f'{len(self.endpoints)} line(s) from endpoints' if self.endpoints is not None
@@ -93,8 +100,10 @@ class LineTrackerNode(Node):
         for i in out.reacquired_ids:
             self.get_logger().info(f'line {i} re-acquired')
         self.n_tracked = len(out.ids)
+        self.quality = {int(i): round(float(q), 2) for i, q in zip(out.ids, out.quality)}
         if cloud is not None:
             self.pub.publish(cloud)
+            self.pub_segments.publish(events['segments'])
             self.n_published += 1
         if self.pub_debug is not None:
             self.pub_debug.publish(self._debug_image(header, gray, out))
@@ -104,7 +113,8 @@ class LineTrackerNode(Node):
         fresh, self.n_reported = self.n_images - self.n_reported, self.n_images
         values = {'tracked_lines': self.n_tracked, 'images_received': self.n_images,
                   'normals_published': self.n_published,
-                  'camera_info': self.session.camera is not None}
+                  'camera_info': self.session.camera is not None,
+                  'line_quality': ' '.join(f'{i}:{q:.2f}' for i, q in self.quality.items())}
         if not fresh:
             return WARN, ('no images for a period' if self.n_images
                           else 'waiting for images'), values
@@ -115,17 +125,8 @@ class LineTrackerNode(Node):
         return OK, f'tracking {self.n_tracked} line(s)', values
 
     def _debug_image(self, header, gray, out):
-        """bgr8 image: inlier sites (green), segment (red) and id of each tracked line."""
-        img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
-        for i in out.ids:
-            ln = self.session.tracker.lines[int(i)]
-            for x, y in np.asarray(ln.sites_px, float).reshape(-1, 2):
-                cv2.circle(img, (int(round(x)), int(round(y))), 2, (0, 255, 0), -1)
-            a, b = np.asarray(ln.endpoints_px, float)
-            cv2.line(img, tuple(int(v) for v in a.round()), tuple(int(v) for v in b.round()),
-                     (0, 0, 255), 1, cv2.LINE_AA)
-            cv2.putText(img, str(int(i)), tuple(int(v) + 5 for v in (0.5 * (a + b)).round()),
-                        cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
+        """bgr8 image: sites by state, segment, id and good-site ratio of each line."""
+        img = overlay(gray, out, self.session.tracker)
         m = Image(header=header, height=img.shape[0], width=img.shape[1], encoding='bgr8',
                   is_bigendian=0, step=3 * img.shape[1])
         m.data = img.tobytes()
