@@ -1,4 +1,4 @@
-"""Command-line entry point ``active-sfm-lines`` with subcommands (simulate, montecarlo, demo, track).
+"""Command-line entry point ``active-sfm-lines``: simulate, montecarlo, demo, track, bag tools.
 
 Every subcommand accepts ``--json PATH`` and writes a summary there.
 """

@@ -74,7 +74,7 @@ def test_real_sequences_every_track_is_a_real_edge_most_of_its_life(real_run):
 # ----------------------------------------------------------------------------- phantoms
 
 def _composite(name, step, n_frames=60):
-    """Rendered lines (the test scene) over the real frames of ``name`` as backgrounds."""
+    """Render the test scene's lines over the real frames of ``name`` as backgrounds."""
     files = ev.image_files(_visp_dir(name))
     bgs = [cv2.resize(ev.load_gray(f), (640, 480)).astype(np.float32) for f in files]
     seq = demo_sequence(n_frames, shift=0.2, yaw_deg=-4.0)
@@ -130,7 +130,7 @@ def test_phantoms_on_real_texture_die_and_true_lines_keep_their_ids(name, step):
 
 def _step_image(offset_x=0.0, size=(640, 480), angle_deg=75.0, contrast=80.0, seed=0,
                 second=None):
-    """A straight step edge through (320 + offset_x, 240), noise sigma 3, 1 px blur."""
+    """Render a straight step edge through (320 + offset_x, 240), noise sigma 3, 1 px blur."""
     w, h = size
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     t = np.radians(angle_deg)

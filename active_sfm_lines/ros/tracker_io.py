@@ -2,8 +2,9 @@
 
 ROS-free (message classes only, no rclpy): camera_info -> camera, image -> size and stamp
 checks, grey conversion, (re)initialisation, :meth:`tracker.LineTracker.update`, the
-``lines/normals`` cloud and the matching ``lines/segments`` cloud. Input to drop raises :class:`Dropped` (a ValueError with a kind, so
-the node can throttle each kind on its own); the node logs, the replay counts.
+``lines/normals`` cloud and the matching ``lines/segments`` cloud. Input to drop raises
+:class:`Dropped` (a ValueError with a kind, so the node can throttle each kind on its own); the
+node logs, the replay counts.
 """
 
 import numpy as np

@@ -47,7 +47,7 @@ import numpy as np
 from .camera import Camera, check_image
 from .detect import SegmentDetector
 from .edges import EdgeSearch, GOOD, M_ESTIMATOR, OUTSIDE
-from .fit import irls_line, plane_normal
+from .fit import _med, irls_line, plane_normal
 
 PROFILES = ('auto', 'edge', 'bar')
 
@@ -387,7 +387,7 @@ class MovingEdgeLine:
         order = np.argsort(t)
         self._ref_t = (t - t0)[order]
         self._ref_c = rc[pick][order]
-        self.mean_contrast = float(np.median(self._ref_c))
+        self.mean_contrast = _med(self._ref_c)
         self.sites_px = found[pick][order]
         st = state.copy()
         st[good & ~pick] = M_ESTIMATOR            # or outside the kept cluster
@@ -396,7 +396,7 @@ class MovingEdgeLine:
         self.n_sites = n_pick
         self.good_ratio = good_ratio
         r = (Xp - m) @ nn
-        self.scale = float(1.4826 * np.median(np.abs(r)))
+        self.scale = 1.4826 * _med(np.abs(r))
         wp = np.maximum(w[np.searchsorted(gidx, np.flatnonzero(pick))], 1e-3)[order]
         h = plane_normal(cam.normalized(Xp[order]), wp)
         if self.h is not None and h @ self.h < 0:
@@ -819,7 +819,7 @@ class LineTracker:
                 min(p.reacquire_angle + p.reacquire_angle_growth * k, p.reacquire_max_angle))
 
     def _consistent(self, ln, cand):
-        """A candidate line is consistent with lost track ``ln``'s predicted line."""
+        """Tell whether a candidate line is consistent with lost track ``ln``'s prediction."""
         if cand.family != ln.family or cand.polarity * (cand.direction @ ln.direction) * \
                 ln.polarity < 0:
             return False
