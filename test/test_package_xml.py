@@ -36,6 +36,8 @@ def imported_modules(paths):
     out = {}
     for base in paths:
         files = [base] if base.is_file() else sorted(base.rglob('*.py'))
+        # modules beside the files (test helpers such as test/vision_helpers.py) are local
+        local = {f.stem for f in files}
         for f in files:
             for node in ast.walk(ast.parse(f.read_text(), str(f))):
                 if isinstance(node, ast.Import):
@@ -50,7 +52,8 @@ def imported_modules(paths):
                     continue
                 for n in names:
                     top = n.split('.')[0]
-                    if top != PACKAGE and top not in sys.stdlib_module_names:
+                    if (top != PACKAGE and top not in sys.stdlib_module_names
+                            and top not in local):
                         out.setdefault(top, set()).add(str(f.relative_to(ROOT)))
     return out
 
