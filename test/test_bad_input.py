@@ -7,6 +7,7 @@ from active_sfm_lines.core import law as ctl
 from active_sfm_lines.core import dynamics as dyn
 from active_sfm_lines.core import geometry as g
 from active_sfm_lines.core.observer import LineObserver
+from geometry_helpers import line_from_point_direction
 
 BAD = [np.nan, np.inf, -np.inf]
 
@@ -22,7 +23,7 @@ def test_non_finite_inputs_are_named(bad, pos):
     p = np.array([0.3, 0.2, 2.0])
     p[pos] = bad
     with pytest.raises(ValueError, match='non-finite'):
-        g.line_from_point_direction(p, [1.0, 0.0, 0.0])
+        line_from_point_direction(p, [1.0, 0.0, 0.0])
     h = np.array([0.0, 0.6, 0.8])
     h[pos] = bad
     with pytest.raises(ValueError, match='non-finite'):
@@ -64,6 +65,6 @@ def test_line_through_optical_centre_rejected_everywhere():
     with pytest.raises(ValueError, match='optical centre'):
         g.binormalized_from_euclidean([1.0, 0, 0], [0.0, 0, 0])
     with pytest.raises(ValueError, match='optical centre'):
-        g.line_from_point_direction([0.0, 0, 2], [0, 0, 1.0])
+        line_from_point_direction([0.0, 0, 2], [0, 0, 1.0])
     with pytest.raises(ValueError, match='zero norm'):
         dyn.line_from_chi([0.0, 0, 0])

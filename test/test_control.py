@@ -8,6 +8,7 @@ from active_sfm_lines.core import dynamics as dyn
 from active_sfm_lines.core.extrinsic import Extrinsic
 from active_sfm_lines.core.observer import gain_matrix
 from active_sfm_lines.core.simulation import paper_scenario, planar_scenario, SimConfig
+from geometry_helpers import planar_map
 
 
 def _unit(rng, n=None):
@@ -149,7 +150,7 @@ def test_paper_law_null_space_grows_like_exp_k2():
 
 def test_planar_commands_lie_in_base_span():
     ext = Extrinsic()
-    G = ext.planar_map()
+    G = planar_map(ext)
     law = ctl.ActiveLaw(ctl.Planar(ext))
     rng = np.random.default_rng(4)
     law.reset(rng.normal(size=2))

@@ -5,27 +5,28 @@ import pytest
 
 from active_sfm_lines.core import geometry as g
 from active_sfm_lines.core.extrinsic import Extrinsic
+from geometry_helpers import check_line, closest_point, line_from_point_direction, line_from_points
 
 
 def test_conversions_round_trip():
     rng = np.random.default_rng(0)
     p1, p2 = rng.normal(size=(2, 5, 3)) + [0, 0, 3]
-    d, l, h = g.line_from_points(p1, p2)
+    d, l, h = line_from_points(p1, p2)
     assert np.allclose(np.linalg.norm(d, axis=-1), 1)
     assert np.allclose(np.linalg.norm(h, axis=-1), 1)
     assert np.allclose(np.sum(d * h, -1), 0, atol=1e-12)
     # l is the distance of the line to the origin, p0 its closest point
-    p0 = g.closest_point(d, l, h)
+    p0 = closest_point(d, l, h)
     assert np.allclose(np.linalg.norm(p0, axis=-1), l)
     assert np.allclose(np.sum(p0 * d, -1), 0, atol=1e-12)
     assert np.allclose(np.cross(p1 - p0, d), 0, atol=1e-12)    # p1 is on the line
     # same line from point and direction
-    d2, l2, h2 = g.line_from_point_direction(p2, p2 - p1)
+    d2, l2, h2 = line_from_point_direction(p2, p2 - p1)
     assert np.allclose(l2, l) and np.allclose(h2, h) and np.allclose(d2, d)
 
 
 def test_line_error_sign_invariant():
-    d, l, h = g.line_from_points([1.0, 0, 2], [1.0, 1, 2])
+    d, l, h = line_from_points([1.0, 0, 2], [1.0, 1, 2])
     assert g.line_error(d, l, h, -d, l, -h) < 1e-15
     assert np.isclose(g.line_error(d, l, h, d, l + 0.1, h), 0.1)
 
@@ -34,10 +35,10 @@ def test_transform_line_matches_points():
     rng = np.random.default_rng(1)
     R, t = g.se3_exp(rng.normal(size=3), rng.normal(size=3))
     p1, p2 = rng.normal(size=(2, 3)) + [0, 0, 4]
-    d, l, h = g.line_from_points(p1, p2)
+    d, l, h = line_from_points(p1, p2)
     dB, nB = g.transform_line(R, t, d, l * h)
     q1, q2 = (R.T @ (p - t) for p in (p1, p2))
-    d2, l2, h2 = g.line_from_points(q1, q2)
+    d2, l2, h2 = line_from_points(q1, q2)
     assert np.allclose(dB, d2) and np.allclose(nB, l2 * h2)
 
 
@@ -54,17 +55,17 @@ def test_se3_exp_matches_integration():
 
 def test_bad_lines_raise():
     with pytest.raises(ValueError, match='optical centre'):
-        g.line_from_points([0, 0, 1.0], [0, 0, 2.0])
+        line_from_points([0, 0, 1.0], [0, 0, 2.0])
     with pytest.raises(ValueError, match='coincide'):
-        g.line_from_points([0, 0, 1.0], [0, 0, 1.0])
+        line_from_points([0, 0, 1.0], [0, 0, 1.0])
     with pytest.raises(ValueError, match='non-finite'):
-        g.line_from_point_direction([0, np.nan, 1.0], [1, 0, 0])
+        line_from_point_direction([0, np.nan, 1.0], [1, 0, 0])
     with pytest.raises(ValueError, match='zero norm'):
         g.normalize([0, 0, 0])
     with pytest.raises(ValueError, match='not a unit'):
-        g.check_line([1, 0, 0], 1.0, [0, 0, 2])
+        check_line([1, 0, 0], 1.0, [0, 0, 2])
     with pytest.raises(ValueError, match='depth'):
-        g.check_line([1, 0, 0], 0.0, [0, 0, 1])
+        check_line([1, 0, 0], 0.0, [0, 0, 1])
 
 
 def test_default_extrinsic_and_camera_twist():

@@ -78,16 +78,6 @@ class TwistBuffer:
         """Stamps of the buffered samples (array)."""
         return np.array(self._t)
 
-    @property
-    def nu(self):
-        """Buffered nu, paper convention (N, 3)."""
-        return np.array(self._nu).reshape(-1, 3)
-
-    @property
-    def om(self):
-        """Buffered omega, paper convention (N, 3)."""
-        return np.array(self._om).reshape(-1, 3)
-
     def add(self, t, v_base, w_base):
         """Add an odometry twist (base_link) at stamp t; ValueError if not newer or non-finite."""
         try:
@@ -120,11 +110,6 @@ class TwistBuffer:
         ts.append(t)
         self._nu.append(nu)
         self._om.append(om)
-
-    @property
-    def last(self):
-        """Stamp of the newest sample (None if empty)."""
-        return self._t[-1] if self._t else None
 
     def at(self, t, hold=0.0):
         """(nu, omega) at stamp t, linearly interpolated; held up to ``hold`` past the end.

@@ -83,8 +83,3 @@ class Extrinsic:
         v_b = np.stack([u[..., 0], u[..., 1], z], -1)
         w_b = np.stack([z, z, u[..., 2]], -1)
         return self.camera_twist(v_b, w_b)
-
-    def planar_map(self):
-        """6x3 matrix G with [v_c; w_c] = G (vx, vy, wz): the 3-dof span of camera twists."""
-        v, w = self.planar_camera_twist(np.eye(3))
-        return np.concatenate([v, w], axis=1).T

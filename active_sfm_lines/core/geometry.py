@@ -72,29 +72,6 @@ def skew(v):
     return S
 
 
-def plucker_from_points(p1, p2):
-    """Plücker (u, m) of the line through points p1 and p2: u = p2 - p1, m = p1 x u."""
-    p1 = check_vec3('p1', p1)
-    p2 = check_vec3('p2', p2)
-    u = p2 - p1
-    if np.any(np.linalg.norm(u, axis=-1) < 1e-12):
-        raise ValueError('the two points defining a line coincide')
-    return u, np.cross(p1, u)
-
-
-def euclidean_from_plucker(u, m):
-    """Euclidean Plücker (d, n) from Plücker (u, m): d = u/|u|, n = m/|u| (Sec. II-A)."""
-    u = check_vec3('u', u)
-    m = check_vec3('m', m)
-    nu = np.linalg.norm(u, axis=-1, keepdims=True)
-    if np.any(nu < 1e-12):
-        raise ValueError('Plücker direction u has zero norm')
-    d, n = u / nu, m / nu
-    if np.any(np.abs(np.sum(d * n, axis=-1)) > 1e-6 * np.maximum(1.0, np.linalg.norm(n, axis=-1))):
-        raise ValueError('Plücker constraint u^T m = 0 violated')
-    return d, n
-
-
 def binormalized_from_euclidean(d, n):
     """Binormalized (d, l, h) from Euclidean (d, n): l = |n|, h = n / l (eq. biline).
 
@@ -108,36 +85,6 @@ def binormalized_from_euclidean(d, n):
         raise ValueError(f'line passes through the optical centre (depth l = {np.min(l):.3g} m '
                          f'< {MIN_DEPTH:g} m): h is undefined')
     return d, l, n / l[..., None]
-
-
-def line_from_point_direction(p, direction):
-    """Binormalized (d, l, h) of the line through ``p`` with direction ``direction``."""
-    d = normalize(direction, 'line direction')
-    p = check_vec3('point', p)
-    return binormalized_from_euclidean(d, np.cross(p, d))  # eq. (depth_moment)
-
-
-def line_from_points(p1, p2):
-    """Binormalized (d, l, h) of the line through two points."""
-    return binormalized_from_euclidean(*euclidean_from_plucker(*plucker_from_points(p1, p2)))
-
-
-def check_line(d, l, h):
-    """Validate binormalized coordinates; return them as float arrays."""
-    d = check_unit('d', d, tol=1e-6)
-    h = check_unit('h', h, tol=1e-6)
-    l = check_finite('l', l)
-    if np.any(l < MIN_DEPTH):
-        raise ValueError(f'line depth l = {np.min(l):.3g} m is below {MIN_DEPTH:g} m '
-                         '(line through the optical centre)')
-    if np.any(np.abs(np.sum(d * h, axis=-1)) > 1e-6):
-        raise ValueError('d and h are not orthogonal')
-    return d, l, h
-
-
-def closest_point(d, l, h):
-    """Point of the line closest to the origin: p0 = d x n = l (d x h)."""
-    return np.asarray(l, float)[..., None] * np.cross(d, h)
 
 
 def stacked(d, l, h):
@@ -198,34 +145,6 @@ def se3_exp(v, w):
     c = np.where(small, 1.0 / 6.0 - th ** 2 / 120.0, (ths - np.sin(ths)) / ths ** 3)
     V = np.eye(3) + b * W + c * (W @ W)
     return so3_exp(w), np.einsum('...ij,...j->...i', V, v)
-
-
-def quat_from_matrix(R):
-    """Return the unit quaternion (x, y, z, w) of a rotation matrix (single 3x3)."""
-    R = np.asarray(R, float)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0] * 4
-        q[i] = s / 4
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-        q[3] = (R[k, j] - R[j, k]) / s
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
-
-
-def matrix_from_quat(q):
-    """Rotation matrix of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = normalize(q, 'quaternion')
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def yaw_matrix(psi):
