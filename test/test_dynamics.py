@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from active_sfm_lines.core import dynamics as dyn
+from active_sfm_lines.core import floats
 from active_sfm_lines.core.geometry import binormalized_from_euclidean, se3_exp, transform_line
 from geometry_helpers import line_from_point_direction
 
@@ -65,7 +66,7 @@ def test_sign_convention_is_needed():
     assert _rel(fd, dyn.h_dot(*dyn.paper_twist(v, w), d, l, h)) < 1e-6
     assert _rel(fd, dyn.h_dot(v, w, d, l, h)) > 0.1
     # the float twin used per odometry message applies the same conversion
-    nu, om = dyn.paper_twist_floats(v.tolist(), w.tolist())
+    nu, om = floats.paper_twist(v.tolist(), w.tolist())
     assert _rel(fd, dyn.h_dot(np.array(nu), np.array(om), d, l, h)) < 1e-6
 
 

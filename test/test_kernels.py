@@ -1,10 +1,18 @@
-"""The scalar kernels agree with the numpy reference (observer, law, pseudo-inverses)."""
+"""The scalar kernels and float twins agree with the numpy reference.
+
+Observer, law, pseudo-inverses, the odometry path's float twins (:mod:`core.floats`), and the
+one seam between the two paths (one line limit, the bank's row methods).
+"""
 
 import numpy as np
 import pytest
 
+from active_sfm_lines.core import dynamics as dyn
+from active_sfm_lines.core import floats
 from active_sfm_lines.core import kernels
-from active_sfm_lines.core.law import ActiveLaw, pinv, Planar
+from active_sfm_lines.core.estimator import TwistBuffer
+from active_sfm_lines.core.extrinsic import Extrinsic
+from active_sfm_lines.core.law import ActiveLaw, eigenvalues, pinv, Planar
 from active_sfm_lines.core.observer import LineObserver
 
 
@@ -220,7 +228,6 @@ def test_scalar_eigenvalues_estimate_and_chi_match_numpy():
     chi = np.cross(h, rng.normal(size=(5, 3)))
     nu = rng.normal(size=3)
     k = np.argmax(np.abs(h), -1)
-    from active_sfm_lines.core.law import eigenvalues
     np.testing.assert_allclose(kernels.eigenvalues(nu.tolist(), h.tolist(), k.tolist()),
                                eigenvalues(nu[None, :], h, k), rtol=1e-12)
     a, b = _pair()
@@ -230,3 +237,44 @@ def test_scalar_eigenvalues_estimate_and_chi_match_numpy():
     for x, y in zip(a.estimate(), b.estimate()):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(a.chi(), b.chi(), rtol=1e-12, atol=1e-14)
+
+
+# --- the float twins of the odometry path ------------------------------------------------
+
+def test_float_twins_match_numpy():
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        ext = Extrinsic.from_rpy(rng.normal(size=3), rng.normal(size=3))
+        f = floats.camera_twist_map(ext.R, ext.t)
+        v, w = rng.normal(size=3), rng.normal(size=3)
+        vc, wc = f(v.tolist(), w.tolist())
+        ref = ext.camera_twist(v, w)
+        np.testing.assert_allclose(vc, ref[0], rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(wc, ref[1], rtol=1e-14, atol=1e-15)
+        assert all(type(x) is float for x in vc + wc)
+        # the sign: the same constant, exactly the same floats
+        nu, om = floats.paper_twist(vc, wc)
+        ref = dyn.paper_twist(vc, wc)
+        assert np.array_equal(nu, ref[0]) and np.array_equal(om, ref[1])
+        s = float(rng.uniform())
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        assert np.array_equal(floats.lerp3(a.tolist(), b.tolist(), s), (1 - s) * a + s * b)
+    assert floats.as_floats(np.eye(2)) == [[1.0, 0.0], [0.0, 1.0]]
+    assert floats.as_floats((1, 2)) == [1.0, 2.0]
+
+
+def test_twist_buffer_is_numpy_conversion_and_interpolation():
+    """The odometry buffer (float twins) against the numpy chain, with np.interp."""
+    rng = np.random.default_rng(13)
+    ext = Extrinsic.from_rpy([0.1, -0.2, 0.3], [0.2, 0.4, -0.1])
+    b = TwistBuffer(ext)
+    ts = np.cumsum(rng.uniform(0.01, 0.03, 30))
+    vs, ws = rng.normal(size=(30, 3)), rng.normal(size=(30, 3))
+    for t, v, w in zip(ts, vs, ws):
+        b.add(t, v, w)
+    nu, om = dyn.paper_twist(*ext.camera_twist(vs, ws))
+    for t in rng.uniform(ts[0], ts[-1], 40):
+        got = b.at(t)
+        for j, ref in enumerate((nu, om)):
+            exp = [np.interp(t, ts, ref[:, c]) for c in range(3)]
+            np.testing.assert_allclose(got[j], exp, rtol=0, atol=1e-14)

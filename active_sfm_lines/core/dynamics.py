@@ -9,7 +9,7 @@ d_dot = -w x d. The paper's (nu, omega) is therefore the negated camera twist:
 
     nu = -v,   omega = -w.
 
-:func:`paper_twist` (and its float twin :func:`paper_twist_floats`, for one twist at a time,
+:func:`paper_twist` (and its float twin :func:`floats.paper_twist`, for one twist at a time,
 both applying :data:`PAPER_SIGN`) is the only place where that conversion happens. Every other
 function of this package's core takes the paper's (nu, omega).
 
@@ -56,15 +56,11 @@ def paper_twist(v_cam, w_cam):
     """Convert the true camera twist (v, w) to the paper's (nu, omega) = (-v, -w).
 
     ``v_cam`` and ``w_cam`` are the camera's linear and angular velocity w.r.t. the world,
-    expressed in the camera frame (as obtained from odometry, see :mod:`.base`). This is the
-    single place where the sign convention of the paper is applied.
+    expressed in the camera frame (as obtained from odometry, see :mod:`.extrinsic`). This is
+    the single place where the sign convention of the paper is applied (with its float twin
+    :func:`floats.paper_twist`, which uses the same :data:`PAPER_SIGN`).
     """
     return PAPER_SIGN * np.asarray(v_cam, float), PAPER_SIGN * np.asarray(w_cam, float)
-
-
-def paper_twist_floats(v_cam, w_cam):
-    """:func:`paper_twist` for one twist given as sequences of floats; returns two tuples."""
-    return tuple(PAPER_SIGN * x for x in v_cam), tuple(PAPER_SIGN * x for x in w_cam)
 
 
 def _dot(a, b):

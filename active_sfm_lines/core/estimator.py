@@ -5,13 +5,13 @@ Used by the ``estimator`` node and by offline replay; it never imports rclpy.
 Interpolation scheme
 --------------------
 Odometry twists (base_link, e.g. 50 Hz) are converted on arrival to the camera frame with the
-extrinsic (:meth:`base.Extrinsic.camera_twist`) and then to the paper's convention with
-:func:`dynamics.paper_twist`, and buffered by stamp. On a normals message at stamp t1 whose
-line was last measured at t0, the twist is interpolated linearly in the buffer at t0 and at t1
-(held at the last sample if t1 is past it by at most ``odom_hold``), and
-:meth:`observer.LineObserver.update` integrates eq. (obs_z) over [t0, t1] with h nlerp-ed and
-the twist interpolated linearly between the two ends, in RK4 sub-steps of at most
-``max_substep``. Nothing is held constant over an interval.
+extrinsic (:meth:`extrinsic.Extrinsic.camera_twist`) and then to the paper's convention with
+:func:`dynamics.paper_twist` (both through their float twins in :mod:`.floats`), and buffered
+by stamp. On a normals message at stamp t1 whose line was last measured at t0, the twist is
+interpolated linearly in the buffer at t0 and at t1 (held at the last sample if t1 is past it
+by at most ``odom_hold``), and :meth:`observer.LineObserver.update` integrates eq. (obs_z)
+over [t0, t1] with h nlerp-ed and the twist interpolated linearly between the two ends, in
+RK4 sub-steps of at most ``max_substep``. Nothing is held constant over an interval.
 
 Option ``odom_knots`` (core only, off in the node for latency): every odometry sample inside
 [t0, t1] becomes a knot, with h nlerp-ed to it, and the interval is integrated piecewise, so
@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from . import dynamics as dyn
+from . import floats
 from . import kernels
 from .extrinsic import Extrinsic
 from .geometry import check_finite
@@ -68,7 +68,7 @@ class TwistBuffer:
         cost of a lag of about ``smoothing`` when the velocity changes.
         """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
-        self._to_camera = self.extrinsic.camera_twist_floats()
+        self._to_camera = floats.camera_twist_map(self.extrinsic.R, self.extrinsic.t)
         self.duration = float(duration)
         self.smoothing = float(smoothing)
         self._t, self._nu, self._om = [], [], []
@@ -98,7 +98,7 @@ class TwistBuffer:
         if ts and t <= ts[-1]:
             raise ValueError(f'odometry stamp {t:.6f} not after the previous one '
                              f'{ts[-1]:.6f} (duplicate or out of order): dropped')
-        nu, om = dyn.paper_twist_floats(*self._to_camera(v, w))
+        nu, om = floats.paper_twist(*self._to_camera(v, w))
         if self.smoothing > 0 and ts and t - ts[-1] < 10 * self.smoothing:
             a = 1.0 - math.exp(-(t - ts[-1]) / self.smoothing)
             p, q = self._nu[-1], self._om[-1]
@@ -132,10 +132,8 @@ class TwistBuffer:
             return self._nu[0], self._om[0]
         t0, t1 = ts[i - 1], ts[i]
         s = (t - t0) / (t1 - t0)
-        r = 1.0 - s
-        a, b, c, d = self._nu[i - 1], self._nu[i], self._om[i - 1], self._om[i]
-        return ((r * a[0] + s * b[0], r * a[1] + s * b[1], r * a[2] + s * b[2]),
-                (r * c[0] + s * d[0], r * c[1] + s * d[1], r * c[2] + s * d[2]))
+        return (floats.lerp3(self._nu[i - 1], self._nu[i], s),
+                floats.lerp3(self._om[i - 1], self._om[i], s))
 
     def max_hole(self, t0, t1):
         """Longest time between consecutive samples that bracket [t0, t1] (inf if uncovered).

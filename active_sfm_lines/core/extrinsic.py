@@ -46,7 +46,8 @@ class Extrinsic:
         """Return the true camera twist in the camera frame for a base twist in base_link.
 
         omega_c = R^T omega_b,  v_c = R^T (v_b + omega_b x t): the velocity of the camera
-        origin, a point rigidly attached at t, expressed in the camera axes.
+        origin, a point rigidly attached at t, expressed in the camera axes. Its float twin,
+        for one twist at a time, is :func:`floats.camera_twist_map`.
         """
         v_base = np.asarray(v_base, float)
         w_base = np.asarray(w_base, float)
@@ -54,27 +55,6 @@ class Extrinsic:
         v_c = (v_base + np.cross(w_base, self.t)) @ RT.T
         w_c = w_base @ RT.T
         return v_c, w_c
-
-    def camera_twist_floats(self):
-        """Return f(v_base, w_base) -> (v_c, w_c) as tuples: :meth:`camera_twist` on floats.
-
-        For one twist at a time (an odometry message), where numpy's call overhead would
-        dominate; same formula, R and t captured now.
-        """
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self.R.tolist()
-        tx, ty, tz = self.t.tolist()
-
-        def f(v, w):
-            wx, wy, wz = w
-            # v_b + w_b x t, then R^T (columns of R dotted)
-            ax = v[0] + wy * tz - wz * ty
-            ay = v[1] + wz * tx - wx * tz
-            az = v[2] + wx * ty - wy * tx
-            return ((r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az,
-                     r02 * ax + r12 * ay + r22 * az),
-                    (r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz,
-                     r02 * wx + r12 * wy + r22 * wz))
-        return f
 
     def planar_camera_twist(self, u):
         """Camera twist (v_c, w_c) for planar base commands u = (vx, vy, wz), batch (..., 3)."""

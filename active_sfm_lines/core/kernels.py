@@ -5,7 +5,8 @@ the cost of a numpy call is hundreds of times that of its arithmetic. These kern
 the same equations on Python floats, one line at a time, with the closed forms below, and are
 used by :class:`observer.LineObserver`, :class:`control.ActiveLaw` and
 :class:`estimator.Estimator` (eigenvalues) when the batch is small; the numpy code stays the
-reference and the path of large batches (Monte Carlo).
+reference and the path of large batches (Monte Carlo). The one-sample helpers they share
+with the odometry path are in :mod:`.floats`.
 test/test_kernels.py checks that both agree to round-off.
 
 Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
@@ -24,19 +25,8 @@ Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
 
 import math
 
-import numpy as np
-
 from .dynamics import OTHERS
-
-_F64 = np.dtype(float)
-
-
-def floats(x):
-    """Return ``x`` as (nested) lists of Python floats; ValueError/TypeError if not numeric."""
-    if type(x) is np.ndarray and x.dtype is _F64:
-        return x.tolist()
-    return np.asarray(x, float).tolist()
-
+from .floats import lerp3
 
 #: Longest batch handled by the scalar kernels; larger banks use numpy.
 MAX_LINES = 16
@@ -144,11 +134,6 @@ def _nlerp(a, b, s):
     return (x / n, y / n, z / n)
 
 
-def _lerp(a, b, s):
-    r = 1.0 - s
-    return (r * a[0] + s * b[0], r * a[1] + s * b[1], r * a[2] + s * b[2])
-
-
 def _perm(v, k):
     """Cyclic permutation taking coordinate k to z (a rotation: cross products keep)."""
     if k == 2:
@@ -212,10 +197,10 @@ def _line(hh0, xa0, xb0, h0, h1, n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_mi
     for i in range(n_sub):
         F0 = F1
         s = (i + 0.5) / n_sub
-        Fm = _field(_nlerp(h0, h1, s), _lerp(n0, n1, s), _lerp(o0, o1, s), s2a, h_min, F0[1])
+        Fm = _field(_nlerp(h0, h1, s), lerp3(n0, n1, s), lerp3(o0, o1, s), s2a, h_min, F0[1])
         s = (i + 1.0) / n_sub
         he = _nlerp(h0, h1, s)
-        F1 = _field(he, _lerp(n0, n1, s), _lerp(o0, o1, s), s2a, h_min, None)
+        F1 = _field(he, lerp3(n0, n1, s), lerp3(o0, o1, s), s2a, h_min, None)
         x, y, z = hh
         k1x, k1y, k1z, k1a, k1b = _eval(F0, alpha, x, y, z, xa, xb)
         k2x, k2y, k2z, k2a, k2b = _eval(Fm, alpha, x + ht * k1x, y + ht * k1y, z + ht * k1z,

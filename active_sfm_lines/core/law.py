@@ -49,6 +49,7 @@ import numpy as np
 from . import dynamics as dyn
 from . import kernels
 from .extrinsic import Extrinsic
+from .floats import as_floats
 from .geometry import check_finite, check_unit, skew
 
 VARIANTS = ('bounded', 'paper')
@@ -262,7 +263,7 @@ class ActiveLaw:
     def _command_scalar(self, h, chi_hat, k):
         """:meth:`command` through the scalar kernel, or None if the input is not for it."""
         try:
-            hl, cl = kernels.floats(h), kernels.floats(chi_hat)
+            hl, cl = as_floats(h), as_floats(chi_hat)
         except (TypeError, ValueError):
             return None
         n = len(hl)
@@ -327,7 +328,7 @@ class ActiveLaw:
     def advance(self, u_lin_dot, dt):
         """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max."""
         if self.u_lin.ndim == 1:                                       # one camera: floats
-            d = kernels.floats(u_lin_dot)
+            d = as_floats(u_lin_dot)
             u = self.u_lin.tolist()
             if len(d) != len(u) or d and type(d[0]) is not float:
                 raise ValueError(f'u_lin_dot must have {len(u)} components')

@@ -32,6 +32,7 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kernels
+from .floats import as_floats
 from .geometry import check_finite, check_unit, skew
 
 #: Default floor for the gains c_i, so that H stays positive definite when Omega loses rank.
@@ -64,14 +65,14 @@ def _scalar_inputs(h0, h1, twist0, twist1, dt, n):
     try:
         if not (dt > 0 and math.isfinite(dt)):
             return None
-        h0, h1 = kernels.floats(h0), kernels.floats(h1)
+        h0, h1 = as_floats(h0), as_floats(h1)
         if len(h0) != n or len(h1) != n:
             return None
         for x, y, z in h0 + h1:        # also refuses anything but n 3-vectors
             if not abs(x * x + y * y + z * z - 1.0) <= 1e-6:
                 return None
         (nu0, om0), (nu1, om1) = twist0, twist1
-        f = kernels.floats
+        f = as_floats
         nu0, om0, nu1, om1 = f(nu0), f(om0), f(nu1), f(om1)
         flat = nu0 + om0 + nu1 + om1
         per_line = flat[0].__class__ is list
