@@ -698,12 +698,15 @@ def test_twist_msg_rejects(v, stamped, hdr, match):
 def test_module_does_not_import_rclpy():
     """msgs.py stays importable without rclpy."""
     path = importlib.util.find_spec('active_sfm_lines.ros.msgs').origin
-    code = ('import importlib.util, sys\n'
-            f'spec = importlib.util.spec_from_file_location("m", {path!r})\n'
-            'spec.loader.exec_module(importlib.util.module_from_spec(spec))\n'
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(path))))
+    # by its name (it imports the line limit from core.kernels), from this checkout
+    code = ('import sys\n'
+            'import active_sfm_lines.ros.msgs\n'
             'bad = sorted(k for k in sys.modules if k.split(".")[0] == "rclpy")\n'
             'assert not bad, bad\n')
-    subprocess.run([sys.executable, '-c', code], check=True, env=dict(os.environ))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [root] + [p for p in [os.environ.get('PYTHONPATH')] if p]))
+    subprocess.run([sys.executable, '-c', code], check=True, env=env)
 
 
 def test_check_fields_active():

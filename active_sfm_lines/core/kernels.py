@@ -28,8 +28,12 @@ import math
 from .dynamics import OTHERS
 from .floats import lerp3
 
-#: Longest batch handled by the scalar kernels; larger banks use numpy.
-MAX_LINES = 16
+#: The one line limit of the scalar paths: a bank, a law evaluation or a message of at most
+#: this many lines runs on Python floats (these kernels; ros/msgs.py's fast paths), a larger
+#: one on numpy. Where numpy starts to win, measured on this 2-core VM (update + estimates of
+#: a bank; ActiveLaw.command; parse normals + build estimates): the observer at 56 to 80
+#: lines (7 and 1 RK4 sub-steps), the law and the messages beyond 80.
+MAX_LINES = 48
 
 _OTHERS = tuple(map(tuple, OTHERS.tolist()))      # dynamics.OTHERS as plain ints
 _I3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)

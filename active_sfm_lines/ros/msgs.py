@@ -31,6 +31,8 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..core.kernels import MAX_LINES
+
 __all__ = [
     'UNIT_TOL', 'ORTHO_TOL',
     'normals_to_cloud', 'cloud_to_normals',
@@ -296,9 +298,8 @@ def _read_fields(msg, spec):
 # Fast paths for the package's own layouts (a few lines per message): plain Python on floats
 # and struct instead of numpy, whose per-call overhead dominates at this size. They accept
 # exactly what the general code accepts and return None for anything else, so that the
-# general code handles it (and raises its errors).
-
-_FAST_MAX = 64
+# general code handles it (and raises its errors). Up to the one line limit of the scalar
+# paths, kernels.MAX_LINES.
 
 
 def _layout(names, id_type=PointField.UINT32):
@@ -352,7 +353,7 @@ def _pack_estimates(header, ids, d, h, l, unit_tol, ortho_tol):  # noqa: E741
     try:
         d, h, l = (np.asarray(x, float).tolist() for x in (d, h, l))
         n = len(l)
-        if not (isinstance(header, Header) and n <= _FAST_MAX and len(d) == len(h) == n):
+        if not (isinstance(header, Header) and n <= MAX_LINES and len(d) == len(h) == n):
             return None
         ids = _fast_ids(ids, n)
         d, h = _unit_floats(d, unit_tol), _unit_floats(h, unit_tol)
@@ -376,7 +377,7 @@ def _parse_normals(msg, unit_tol):
     if not isinstance(msg, PointCloud2) or msg.height != 1 or msg.is_bigendian:
         return None
     n = msg.width
-    if (n > _FAST_MAX or msg.point_step != 28 or msg.row_step != 28 * n
+    if (n > MAX_LINES or msg.point_step != 28 or msg.row_step != 28 * n
             or tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
             != _NORMALS_LAYOUT):
         return None
