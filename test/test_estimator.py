@@ -204,3 +204,39 @@ def test_message_order_differs_from_bank_order():
         results.append(out['l'][order])
     assert np.all(np.isfinite(results[0]))
     assert np.allclose(results[0], results[1], rtol=1e-12)
+
+
+def test_lines_measured_apart_are_integrated_in_place(monkeypatch):
+    """A bank of two lines measured at different stamps equals two banks of one, to the bit.
+
+    Lines are independent given the twist: the estimator integrates each group of rows of its
+    one bank in place (no temporary observer), and nothing of the other rows leaks in.
+    """
+    w = SimWorld(n_lines=2, odom_noise=0.0, normal_noise=0.0, lag=0.0)
+    w.set_command([0.2, 0.1, 0.3])
+    both = Estimator(alpha=2000.0, id_timeout=5.0)
+    alone = [Estimator(alpha=2000.0, id_timeout=5.0) for _ in range(2)]
+    made = []
+    init = LineObserver.__init__
+    monkeypatch.setattr(LineObserver, '__init__',
+                        lambda self, *a, **kw: made.append(1) or init(self, *a, **kw))
+    apart = 0
+    for i in range(1, 200):
+        t = i * 0.02
+        w.advance(t)
+        for e in (both, *alone):
+            e.add_odom(t, *w.odom_twist())
+        if i % 2:
+            continue
+        ids, h = w.normals()
+        sel = np.flatnonzero([i % 6 != 0, i % 10 != 0])    # each line skips some messages
+        if not len(sel):
+            continue
+        apart += int(len(sel) == 1)
+        r = both.add_normals(t, ids[sel], h[sel])
+        for j, s in enumerate(sel.tolist()):
+            ra = alone[s].add_normals(t, ids[s:s + 1], h[s:s + 1])
+            for key in ('d', 'l', 'h', 'chi', 'innovation', 'sigma2', 'new', 'reset', 'failed',
+                        'gain'):
+                assert np.array_equal(r[key][j], ra[key][0]), (i, key)
+    assert made == [] and apart > 20 and both.resets == 0

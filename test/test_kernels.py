@@ -278,3 +278,126 @@ def test_twist_buffer_is_numpy_conversion_and_interpolation():
         for j, ref in enumerate((nu, om)):
             exp = [np.interp(t, ts, ref[:, c]) for c in range(3)]
             np.testing.assert_allclose(got[j], exp, rtol=0, atol=1e-14)
+
+
+# --- one seam: the path is chosen once per object, with one line limit ------------------
+
+def test_one_line_limit_for_observer_law_and_messages(monkeypatch):
+    n = kernels.MAX_LINES
+    rng = np.random.default_rng(14)
+    h = _unit(rng, n + 1)
+    chi = np.cross(h, rng.normal(size=(n + 1, 3)))
+    obs = LineObserver()
+    assert not obs._scalar                          # empty: numpy
+    obs.reset(h[:n], chi[:n])
+    assert obs._scalar
+    obs.add_lines(h[n:], chi[n:])
+    assert not obs._scalar and obs.n_lines == n + 1
+    obs.drop([0])
+    assert obs._scalar and obs.n_lines == n
+    obs.use_kernels = False
+    assert not obs._scalar
+    calls = []
+    real = kernels.law_command
+    monkeypatch.setattr(kernels, 'law_command', lambda *a: calls.append(len(a[0])) or real(*a))
+    law = ActiveLaw()
+    law.reset(np.full(3, 0.2))
+    law.command(h[:n], chi[:n])
+    law.command(h, chi)
+    assert calls == [n]
+    batch = ActiveLaw()
+    batch.reset(np.full((2, 3), 0.2))               # a batch of cameras: numpy, chosen once
+    batch.command(h[None, :2].repeat(2, 0), chi[None, :2].repeat(2, 0))
+    assert calls == [n] and not batch._scalar
+    pytest.importorskip('std_msgs.msg')
+    from std_msgs.msg import Header
+    from active_sfm_lines.ros import msgs
+    for m, fast in ((n, True), (n + 1, False)):
+        cloud = msgs.normals_to_cloud(Header(), np.arange(m), h[:m])
+        assert (msgs._parse_normals(cloud, 1e-6) is not None) == fast
+
+
+def _bank(use, rng, n=6):
+    h = _unit(rng, n)
+    obs = LineObserver(300.0, 0.01)
+    obs.use_kernels = use
+    obs.reset(h, np.cross(h, rng.normal(size=(n, 3))))
+    return obs, h
+
+
+@pytest.mark.parametrize('use', [True, False])
+def test_update_rows_is_a_bank_of_those_rows(use):
+    """Rows updated in place, at their own gain, equal a bank holding only those rows."""
+    rng = np.random.default_rng(15)
+    obs, h = _bank(use, rng)
+    rows = np.array([4, 1, 3])
+    for step in range(20):
+        h1 = h + 0.05 * rng.normal(size=h.shape)
+        h1 /= np.linalg.norm(h1, axis=-1, keepdims=True)
+        tw0 = (rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.3)
+        tw1 = (rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.3)
+        alpha = float(rng.choice([50.0, 300.0]))
+        sep = LineObserver(alpha, 0.01)
+        sep.use_kernels = use
+        sep.reset(h[rows], np.zeros((3, 3)) + [1.0, 0.0, 0.0])
+        sep.h_hat, sep.chi_ab = obs.h_hat[rows].copy(), obs.chi_ab[rows].copy()
+        sep.k, sep.failed = obs.k[rows].copy(), obs.failed[rows].copy()
+        others = np.setdiff1d(np.arange(len(h)), rows)
+        before = (obs.h_hat[others].copy(), obs.chi_ab[others].copy())
+        obs.update(h[rows], h1[rows], tw0, tw1, 1 / 30, rows=rows, alpha=alpha)
+        sep.update(h[rows], h1[rows], tw0, tw1, 1 / 30)
+        assert np.array_equal(obs.h_hat[rows], sep.h_hat)
+        assert np.array_equal(obs.chi_ab[rows], sep.chi_ab)
+        assert np.array_equal(obs.k[rows], sep.k)
+        assert np.array_equal(obs.failed[rows], sep.failed)
+        assert np.array_equal(obs.h_hat[others], before[0])
+        assert np.array_equal(obs.chi_ab[others], before[1])
+        assert obs.alpha == 300.0                   # the bank's own gain is unchanged
+        for x, y in zip(obs.estimates(rows), sep.estimates()):
+            assert (x is None and y is None) or np.array_equal(x, y)
+        h[rows] = h1[rows]
+
+
+@pytest.mark.parametrize('use', [True, False])
+def test_add_lines_and_drop_keep_the_other_rows(use):
+    rng = np.random.default_rng(16)
+    obs, h = _bank(use, rng)
+    tw = (rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.3)
+    obs.update(h, h, tw, tw, 1 / 30)
+    est = obs.estimates()
+    obs.drop([0, 3])
+    keep = [1, 2, 4, 5]
+    for x, y in zip(obs.estimates(), est):
+        assert (x is None and y is None) or np.array_equal(x, y[keep])
+    h2 = _unit(rng, 2)
+    chi2 = np.cross(h2, rng.normal(size=(2, 3)))
+    obs.add_lines(h2, chi2)
+    new = LineObserver(300.0, 0.01)
+    new.reset(h2, chi2)
+    assert np.array_equal(obs.h_hat[4:], new.h_hat) and np.array_equal(obs.chi_ab[4:], new.chi_ab)
+    assert np.array_equal(obs.estimates([0, 1, 2, 3]).d, est.d[keep])
+    assert not obs.estimates().failed.any()
+
+
+def test_estimates_of_both_paths_agree_and_match_the_readers():
+    rng = np.random.default_rng(17)
+    a, b = _pair()
+    h = _unit(rng, 5)
+    chi = np.cross(h, rng.normal(size=(5, 3)))
+    nu = rng.normal(size=3)
+    for obs in (a, b):
+        obs.reset(h, chi)
+        obs.h_hat = obs.h_hat * 1.01
+    rows = [3, 0, 4]
+    ea, eb = a.estimates(rows, nu.tolist()), b.estimates(rows, nu.tolist())
+    for x, y in zip(ea, eb):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14)
+    for obs, e in ((a, ea), (b, eb)):
+        d, l, hh = obs.estimate()
+        assert np.array_equal(e.d, d[rows]) and np.array_equal(e.l, l[rows])
+        assert np.array_equal(e.h, hh[rows]) and np.array_equal(e.chi, obs.chi()[rows])
+        assert np.array_equal(e.chi, obs.chi(rows)) and np.array_equal(e.k, obs.k[rows])
+        np.testing.assert_allclose(e.sigma2, eigenvalues(nu[None], e.h, e.k), rtol=1e-12)
+    assert ea.sigma2.shape == (3, 2) and a.estimates().sigma2 is None
+    empty = a.estimates(np.zeros(0, np.intp), nu.tolist())
+    assert empty.d.shape == (0, 3) and empty.chi.shape == (0, 3) and empty.sigma2.shape == (0, 2)

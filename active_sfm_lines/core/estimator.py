@@ -10,8 +10,9 @@ extrinsic (:meth:`extrinsic.Extrinsic.camera_twist`) and then to the paper's con
 by stamp. On a normals message at stamp t1 whose line was last measured at t0, the twist is
 interpolated linearly in the buffer at t0 and at t1 (held at the last sample if t1 is past it
 by at most ``odom_hold``), and :meth:`observer.LineObserver.update` integrates eq. (obs_z)
-over [t0, t1] with h nlerp-ed and the twist interpolated linearly between the two ends, in
-RK4 sub-steps of at most ``max_substep``. Nothing is held constant over an interval.
+over [t0, t1] for those lines (its ``rows``) with h nlerp-ed and the twist interpolated
+linearly between the two ends, in RK4 sub-steps of at most ``max_substep``. Nothing is held
+constant over an interval.
 
 Option ``odom_knots`` (core only, off in the node for latency): every odometry sample inside
 [t0, t1] becomes a knot, with h nlerp-ed to it, and the interval is integrated piecewise, so
@@ -33,7 +34,6 @@ import math
 import numpy as np
 
 from . import floats
-from . import kernels
 from .extrinsic import Extrinsic
 from .geometry import check_finite
 from .observer import LineObserver
@@ -259,7 +259,7 @@ class Estimator:
 
     def _update_rows(self, rows, h1, t0, t1, alpha):
         """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
-        if np.any(rows[1:] < rows[:-1]):    # the observer works in the bank's row order
+        if np.any(rows[1:] < rows[:-1]):    # bank order: all rows are then the whole bank
             order = np.argsort(rows)
             rows, h1 = rows[order], h1[order]
         if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
@@ -281,19 +281,9 @@ class Estimator:
                 hk = hk / np.linalg.norm(hk, axis=-1, keepdims=True)
                 knots.append((tk, hk, self.twists.at_floats(tk)))
         knots.append((t1, h1, tw1))
-        if len(rows) == self.obs.n_lines:
-            obs = self.obs
-            obs.set_gains(alpha)
-        else:
-            obs = LineObserver(alpha, self.obs.max_substep, self.obs.hysteresis,
-                               self.obs.h_min, self.obs.chi_max)
-            obs.h_hat, obs.chi_ab = self.obs.h_hat[rows], self.obs.chi_ab[rows]
-            obs.k, obs.failed = self.obs.k[rows], self.obs.failed[rows]
+        sub = None if len(rows) == self.obs.n_lines else rows
         for (ta, ha, twa), (tb_, hb, twb) in zip(knots[:-1], knots[1:]):
-            obs.update(ha, hb, twa, twb, tb_ - ta)
-        if obs is not self.obs:
-            self.obs.h_hat[rows], self.obs.chi_ab[rows] = obs.h_hat, obs.chi_ab
-            self.obs.k[rows], self.obs.failed[rows] = obs.k, obs.failed
+            self.obs.update(ha, hb, twa, twb, tb_ - ta, rows=sub, alpha=alpha)
         return True
 
     def add_normals(self, t, ids, h):
@@ -359,30 +349,27 @@ class Estimator:
             self.t_last[rows[known]] = t
         new = ~known
         if np.any(new):
-            self.obs.add(h[new], initial_chi(h[new], self.initial_depth))
+            self.obs.add_lines(h[new], initial_chi(h[new], self.initial_depth))
             self.ids = np.concatenate([self.ids, ids[new]])
             self.h_last = np.vstack([self.h_last, h[new]])
             self.t_last = np.concatenate([self.t_last, np.full(int(new.sum()), t)])
             self.info = np.concatenate([self.info, np.zeros(int(new.sum()))])
             rows[new] = np.arange(len(self.ids) - int(new.sum()), len(self.ids))
-        d, l, h_hat = self.obs.estimate()
-        chi = self.obs.chi()
         try:
             nu, _ = self.twists.at_floats(t, self.odom_hold)
         except ValueError:
             nu = (0.0, 0.0, 0.0)
-        sig = np.array(kernels.eigenvalues(nu, h_hat[rows].tolist(),
-                                           self.obs.k[rows].tolist())).reshape(-1, 2)
+        est = self.obs.estimates(rows, nu)
+        sig = est.sigma2
         integrated = known & ~reset
         self.info[rows[integrated]] += sig[integrated, 0] * dt_known[integrated[known]]
-        conv = self.monitor.update(t, ids, chi[rows])
-        return {'ids': ids.astype(np.uint32), 'd': d[rows], 'l': l[rows], 'h': h_hat[rows],
-                'chi': chi[rows], 'innovation': np.linalg.norm(h - h_hat[rows], axis=-1),
+        conv = self.monitor.update(t, ids, est.chi)
+        return {'ids': ids.astype(np.uint32), 'd': est.d, 'l': est.l, 'h': est.h,
+                'chi': est.chi, 'innovation': np.linalg.norm(h - est.h, axis=-1),
                 'sigma2': sig, 'new': new, 'reset': reset, 'converged': conv,
-                'failed': self.obs.failed[rows].copy(),
-                'gain': gains_used}
+                'failed': est.failed, 'gain': gains_used}
 
     def _keep(self, keep):
-        self.obs.remove(keep)
+        self.obs.drop(np.flatnonzero(~keep))
         self.ids, self.h_last, self.t_last = self.ids[keep], self.h_last[keep], self.t_last[keep]
         self.info = self.info[keep]

@@ -2,14 +2,14 @@
 
 The few lines of one camera (the nodes, the replay) are too small for numpy: on 2x3 matrices
 the cost of a numpy call is hundreds of times that of its arithmetic. These kernels evaluate
-the same equations on Python floats, one line at a time, with the closed forms below, and are
-used by :class:`observer.LineObserver`, :class:`control.ActiveLaw` and
-:class:`estimator.Estimator` (eigenvalues) when the batch is small; the numpy code stays the
-reference and the path of large batches (Monte Carlo). The one-sample helpers they share
-with the odometry path are in :mod:`.floats`.
+the same equations on Python floats, one line at a time, with the closed forms below. They are
+the scalar path of :class:`observer.LineObserver` (chosen once per bank size) and of
+:class:`law.ActiveLaw` (chosen at its reset, for one camera) for at most :data:`MAX_LINES`
+lines; the numpy code stays the reference and the path of large batches (Monte Carlo). The
+one-sample helpers they share with the odometry path are in :mod:`.floats`.
 test/test_kernels.py checks that both agree to round-off.
 
-Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
+Closed forms (derived in :mod:`law`; E^T h = 0 and |h| = 1):
 
 * Omega Omega^T = (nu^T h)^2 E^T E with E^T E = I + g g^T / h_k^2, g = (h_a, h_b): singular
   values sigma_big = |nu^T h| / |h_k| (left vector g / |g|), sigma_small = |nu^T h|. The right
@@ -17,7 +17,7 @@ Closed forms (derived in :mod:`control`; E^T h = 0 and |h| = 1):
   Omega^T g ∝ h x (E g) = -(h x e_k) / h_k, so with w = h x e_k / |g| and c_i the gains of
   Sec. II-B, H = V diag(c_big, c_small, 1) V^T = c_small I + (1 - c_small) h h^T
   + (c_big - c_small) w w^T.
-* The law's hold of the normals (control.hold_matrices) with B_ang = -[h]x S + (h x chi) q^T,
+* The law's hold of the normals (law.hold_matrices) with B_ang = -[h]x S + (h x chi) q^T,
   q = Q^T h, g = P^T h, m = h x (h x chi): B_ang^T B_ang = S^T S - (S^T h)(S^T h)^T
   + (S^T m) q^T + q (S^T m)^T + |h x chi|^2 q q^T and B_ang^T B_lin = (S^T m + |h x chi|^2 q) g^T;
   the predicted h_dot = (nu^T h)(h x chi) + omega x h.
@@ -312,7 +312,7 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
     return out_h, out_c, ks, failed, new_memo
 
 
-# --- pseudo-inverses (control.pinv semantics: singular values below
+# --- pseudo-inverses (law.pinv semantics: singular values below
 #     max(rcond * sigma_max, atol) are zero) ---------------------------------------------
 
 def pinv_rows2(j0, j1, rcond, atol):
@@ -362,7 +362,7 @@ def _pinv_rank1(j, c, atol):
     """Pseudo-inverse of the rank-1 2x3 matrix [j^T; c j^T]; returns its two columns.
 
     J = u s v^T with s = |j| sqrt(1 + c^2): J^+ = j [1, c] / (|j|^2 (1 + c^2)), zero if
-    s <= atol (control.pinv's cutoff).
+    s <= atol (law.pinv's cutoff).
     """
     n2 = (j[0] * j[0] + j[1] * j[1] + j[2] * j[2]) * (1.0 + c * c)
     if not n2 > atol * atol:
@@ -435,7 +435,7 @@ def pinv_sym3(m00, m01, m02, m11, m12, m22, rcond, atol):
 
 def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_dot_max,
                 rcond, atol):
-    """ActiveLaw.command for the N lines of one camera; see :mod:`control`.
+    """ActiveLaw.command for the N lines of one camera; see :mod:`law`.
 
     h, chi: lists of unit and of finite 3-vectors (checked by the caller); ks: eliminated
     indices (None: argmax |h|); u: u_lin padded
@@ -568,7 +568,7 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     J1 = (J10 * inv_n, J11 * inv_n, J12 * inv_n)
     e0 = k1 * (sigma_des[0] - sigma2[0]) - ff * dr0 * inv_n
     e1 = k1 * (sigma_des[1] - sigma2[1]) - ff * dr1 * inv_n
-    # one line: J = [1; 1/h_k^2] j^T has rank 1 by construction (module docstring of control)
+    # one line: J = [1; 1/h_k^2] j^T has rank 1 by construction (module docstring of law)
     pinv2 = (lambda a, b, r, t: _pinv_rank1(a, ihk2, t)) if N == 1 else pinv_rows2
     c0, c1 = pinv2(J0, J1, rcond, atol)
     # u_dot = J^+ e + s k2 (I - J^+ J) u
@@ -613,10 +613,12 @@ def chi_lines(h_hat, ks, chi_ab):
 def estimate_lines(h_hat, ks, chi_ab):
     """Binormalized estimate per line: d = chi / |chi|, l = 1 / |chi|, h = h_hat / |h_hat|.
 
-    Lists (d, l, h); ValueError if a |chi| is zero or not finite (as dynamics.line_from_chi).
+    Lists (d, l, h, chi), chi as :func:`chi_lines`; ValueError if a |chi| is zero or not
+    finite (as dynamics.line_from_chi).
     """
     ds, ls, hs = [], [], []
-    for (x, y, z), c in zip(h_hat, chi_lines(h_hat, ks, chi_ab)):
+    chi = chi_lines(h_hat, ks, chi_ab)
+    for (x, y, z), c in zip(h_hat, chi):
         n = math.sqrt(x * x + y * y + z * z)
         hs.append((x / n, y / n, z / n))
         m = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
@@ -624,11 +626,11 @@ def estimate_lines(h_hat, ks, chi_ab):
             raise ValueError('chi has zero norm (line at infinity) or is not finite')
         ds.append((c[0] / m, c[1] / m, c[2] / m))
         ls.append(1.0 / m)
-    return ds, ls, hs
+    return ds, ls, hs, chi
 
 
 def eigenvalues(nu, h, ks):
-    """[sigma_1^2, sigma_2^2] of Omega Omega^T per line, control.eigenvalues on floats.
+    """[sigma_1^2, sigma_2^2] of Omega Omega^T per line, law.eigenvalues on floats.
 
     nu: one twist for all lines; h, ks: per-line normals and eliminated indices.
     """

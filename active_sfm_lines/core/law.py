@@ -169,8 +169,8 @@ class ActiveLaw:
         self._pad = tuple(tuple(np.pad(M, ((0, 0), (0, 3 - M.shape[1]))).ravel().tolist())
                           for M in (self.P, self.Q, self.S))
         self._n_ang = self.S.shape[1]
-        #: use the scalar kernel for one camera's few lines (False: always numpy)
-        self.use_kernels = max(self.P.shape[1], self.S.shape[1]) <= 3
+        self._use_kernels = True
+        self._scalar = False
         self.set_gains(k1=k1, k2=k2, sigma_des=sigma_des, variant=variant, nu_max=nu_max,
                        nu_dot_max=nu_dot_max, rcond=rcond)
         self.feedforward = float(bool(feedforward))
@@ -202,12 +202,34 @@ class ActiveLaw:
         for g in ('k1', 'k2', 'nu_max', 'nu_dot_max', 'rcond'):
             setattr(self, g, float(getattr(self, g)))
 
+    @property
+    def use_kernels(self):
+        """Use the scalar kernel for one camera (False: always numpy, the reference)."""
+        return self._use_kernels
+
+    @use_kernels.setter
+    def use_kernels(self, on):
+        self._use_kernels = bool(on)
+        self._choose_path()
+
+    def _choose_path(self):
+        """Choose numpy or scalar: the one place where it is decided (at :meth:`reset`).
+
+        Scalar for one camera (a velocity state u_lin (n_lin,), not a batch) whose actuation
+        maps fit the kernel's 3x3 padding; the lines come with each :meth:`command`, so only
+        their number (at most :data:`kernels.MAX_LINES`) is checked there.
+        """
+        u = getattr(self, 'u_lin', None)
+        self._scalar = (self._use_kernels and u is not None and u.ndim == 1
+                        and max(self.P.shape[1], self.S.shape[1]) <= 3)
+
     def reset(self, u_lin):
         """Set the velocity state (nu (3,) in 6 dof, (vx, vy) on the base); batch allowed."""
         u = check_finite('initial velocity', u_lin)
         if u.shape[-1] != self.actuation.n_lin:
             raise ValueError(f'initial velocity must have {self.actuation.n_lin} components')
         self.u_lin = u.copy()
+        self._choose_path()
 
     def command(self, h, chi_hat, k=None):
         """Evaluate the law at the current velocity state.
@@ -217,10 +239,11 @@ class ActiveLaw:
         ``u`` (actuation: u_lin then u_ang), ``u_lin_dot``, ``sigma2`` (mean eigenvalues),
         ``J`` (mean J_nu) and ``h_dot`` (predicted with chi_hat).
 
-        One camera's few lines (h (N, 3)) go through :func:`kernels.law_command`, the same
-        law on Python floats; batches, and any input it does not accept, take numpy.
+        One camera's few lines (h (N, 3), N <= :data:`kernels.MAX_LINES`) go through
+        :func:`kernels.law_command`, the same law on Python floats; batches, and any input it
+        does not accept, take numpy.
         """
-        if self.use_kernels and self.u_lin.ndim == 1:
+        if self._scalar:
             out = self._command_scalar(h, chi_hat, k)
             if out is not None:
                 return out
@@ -327,7 +350,7 @@ class ActiveLaw:
 
     def advance(self, u_lin_dot, dt):
         """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max."""
-        if self.u_lin.ndim == 1:                                       # one camera: floats
+        if self._scalar:                                               # one camera: floats
             d = as_floats(u_lin_dot)
             u = self.u_lin.tolist()
             if len(d) != len(u) or d and type(d[0]) is not float:
