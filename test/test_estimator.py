@@ -214,12 +214,14 @@ def test_lines_measured_apart_are_integrated_in_place(monkeypatch):
     """A bank of two lines measured at different stamps equals two banks of one, to the bit.
 
     Lines are independent given the twist: the estimator integrates each group of rows of its
-    one bank in place (no temporary observer), and nothing of the other rows leaks in.
+    one bank in place (no temporary observer), and nothing of the other rows leaks in. At a
+    constant gain: with the gain schedule, the lines of one message share the gain of the
+    least excited one (gain_bucket), by design.
     """
     w = SimWorld(n_lines=2, odom_noise=0.0, normal_noise=0.0, lag=0.0)
     w.set_command([0.2, 0.1, 0.3])
-    both = Estimator(alpha=2000.0, id_timeout=5.0)
-    alone = [Estimator(alpha=2000.0, id_timeout=5.0) for _ in range(2)]
+    both = Estimator(id_timeout=5.0, **CONSTANT)
+    alone = [Estimator(id_timeout=5.0, **CONSTANT) for _ in range(2)]
     made = []
     init = LineObserver.__init__
     monkeypatch.setattr(LineObserver, '__init__',

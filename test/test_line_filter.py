@@ -16,9 +16,10 @@ from active_sfm_lines.core import line_kernels as lk
 from active_sfm_lines.core import line_model as lm
 from active_sfm_lines.core.batch import fit_bag
 from active_sfm_lines.core.dynamics import paper_twist
-from active_sfm_lines.core.geometry import line_error, line_from_point_direction, se3_exp
+from active_sfm_lines.core.geometry import line_error, se3_exp
 from active_sfm_lines.core.line_filter import LineFilter, nees
 from active_sfm_lines.sim.passive import MOTIONS, passive_run
+from geometry_helpers import line_from_point_direction
 
 BAGS = list(MOTIONS)
 DEFAULT = {'noise_h': 5e-4, 'noise_twist': 0.02}

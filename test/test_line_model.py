@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from active_sfm_lines.core import line_model as lm
-from active_sfm_lines.core.geometry import (binormalized_from_euclidean, line_error,
-                                            line_from_point_direction, se3_exp, transform_line)
+from active_sfm_lines.core.geometry import (binormalized_from_euclidean, line_error, se3_exp,
+                                            transform_line)
+from geometry_helpers import line_from_point_direction
 
 EPS = 1e-6
 

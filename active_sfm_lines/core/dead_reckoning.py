@@ -50,6 +50,7 @@ import math
 
 import numpy as np
 
+from . import floats
 from .extrinsic import Extrinsic
 from .geometry import check_finite, check_vec3, skew
 
@@ -148,7 +149,7 @@ class DeadReckoner:
         if not (np.isfinite(duration) and duration > 0):
             raise ValueError(f'duration must be finite and > 0, got {duration}')
         self.duration = float(duration)
-        self._to_camera = self.extrinsic.camera_twist_floats()
+        self._to_camera = floats.camera_twist_map(self.extrinsic.R, self.extrinsic.t)
         RT = self.extrinsic.R.T
         self.M = np.block([[RT, -RT @ skew(self.extrinsic.t)], [np.zeros((3, 3)), RT]])
         self._M_cols = [tuple(col) for col in self.M.T.tolist()]
