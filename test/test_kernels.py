@@ -314,7 +314,7 @@ def test_one_line_limit_for_observer_law_and_messages(monkeypatch):
     from active_sfm_lines.ros import msgs
     for m, fast in ((n, True), (n + 1, False)):
         cloud = msgs.normals_to_cloud(Header(), np.arange(m), h[:m])
-        assert (msgs._parse_normals(cloud, 1e-6) is not None) == fast
+        assert (msgs.clouds._parse_normals(cloud, 1e-6) is not None) == fast
 
 
 def _bank(use, rng, n=6):

@@ -696,12 +696,13 @@ def test_twist_msg_rejects(v, stamped, hdr, match):
 # --------------------------------------------------------------------------------------------
 
 def test_module_does_not_import_rclpy():
-    """msgs.py stays importable without rclpy."""
-    path = importlib.util.find_spec('active_sfm_lines.ros.msgs').origin
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(path))))
+    """The msgs package stays importable without rclpy (every message family)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    assert importlib.util.find_spec('active_sfm_lines.ros.msgs').origin.startswith(root)
     # by its name (it imports the line limit from core.kernels), from this checkout
     code = ('import sys\n'
             'import active_sfm_lines.ros.msgs\n'
+            'import active_sfm_lines.ros.msgs.images\n'
             'bad = sorted(k for k in sys.modules if k.split(".")[0] == "rclpy")\n'
             'assert not bad, bad\n')
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
