@@ -4,9 +4,9 @@
   (given, or discovered from the graph) and writes every message, serialized as received, into
   a :class:`bagio.BagWriter` (MCAP by default, sqlite3 on request). Usable on a live robot
   through ``active-sfm-lines record``.
-* :func:`record_demo`: the closed-loop demo (nodes/loop.py) with a BagRecorder in the same
+* :func:`record_demo`: the closed-loop demo (ros/loop.py) with a BagRecorder in the same
   executor; for ``active-sfm-lines demo --record PATH``.
-* :func:`record_sim`: a seeded simulated run (:class:`sim_world.SimWorld`) written straight to
+* :func:`record_sim`: a seeded simulated run (:class:`active_sfm_lines.sim.world.SimWorld`) written straight to
   a bag without DDS (odom, lines/normals or camera images, ground_truth/lines), for tests and
   benchmarks of the replay.
 """
@@ -111,7 +111,7 @@ def record(path, topics=None, storage='mcap', duration=None, overwrite=False, ar
 
 
 def record_demo(path, duration=10.0, storage='mcap', overwrite=False, topics=None, **loop_kw):
-    """Run the closed-loop demo (nodes.loop.run_loop) while recording it into a bag.
+    """Run the closed-loop demo (ros.loop.run_loop) while recording it into a bag.
 
     ``topics``: ``{name: type}`` (default :data:`DEMO_TOPICS`); ``loop_kw`` go to
     ``run_loop`` (sim, estimator, controller overrides, ...). Returns (Record, counts).

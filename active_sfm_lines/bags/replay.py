@@ -98,7 +98,7 @@ def make_estimator(params):
 class NodeCore:
     """The estimator node's message handling, without rclpy: messages in, estimates out.
 
-    Calls the same :mod:`estimator_messages` functions as ``EstimatorNode``; rejected input
+    Calls the same :mod:`active_sfm_lines.ros.estimator_io` functions as ``EstimatorNode``; rejected input
     is counted (and the first reasons kept) instead of logged.
     """
 
@@ -319,7 +319,7 @@ def tracker_params(params_files=(), overrides=None):
 class TrackerCore:
     """The line_tracker node's image handling, without rclpy; rejected input is counted.
 
-    Runs the same :class:`tracker_messages.TrackerSession` as the node. Returns a
+    Runs the same :class:`active_sfm_lines.ros.tracker_io.TrackerSession` as the node. Returns a
     ``lines/normals`` cloud with the image header per image (None when no line is tracked,
     as the node then publishes nothing).
     """

@@ -29,7 +29,7 @@ from .dynamics import OTHERS
 from .floats import lerp3
 
 #: The one line limit of the scalar paths: a bank, a law evaluation or a message of at most
-#: this many lines runs on Python floats (these kernels; ros/msgs.py's fast paths), a larger
+#: this many lines runs on Python floats (these kernels; ros/msgs/clouds.py's fast paths), a larger
 #: one on numpy. Where numpy starts to win, measured on this 2-core VM (update + estimates of
 #: a bank; ActiveLaw.command; parse normals + build estimates): the observer at 56 to 80
 #: lines (7 and 1 RK4 sub-steps), the law and the messages beyond 80.

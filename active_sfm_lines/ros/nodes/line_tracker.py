@@ -6,7 +6,7 @@ h in the camera optical frame and the persistent track id; header = the image's 
 ``camera_frame`` if the image has no frame_id) and, with ``debug_image``, an annotated bgr8
 image (sites, segment, id) on ``lines/debug_image``; its summary on ``/diagnostics`` (1 Hz).
 
-The tracker (:class:`active_sfm_lines.tracker.LineTracker`) starts on the first image that
+The tracker (:class:`active_sfm_lines.vision.tracker.LineTracker`) starts on the first image that
 has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
 is not empty (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them
 (id i = i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
@@ -65,7 +65,7 @@ class LineTrackerNode(Node):
 
     @property
     def tracker(self):
-        """The running tracker.LineTracker, or None before initialisation."""
+        """The running vision.tracker.LineTracker, or None before initialisation."""
         return self.session.tracker
 
     def _on_info(self, msg):

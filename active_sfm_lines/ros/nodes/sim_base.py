@@ -3,7 +3,7 @@
 Subscribes ``cmd_vel`` (Twist, or TwistStamped if ``stamped``); publishes ``odom`` at
 ``odom_rate`` (twist in base_link with relative noise), ``lines/normals`` at ``normals_rate``
 (camera optical frame, angular noise), ``ground_truth/lines`` (same stamps as the normals)
-and ``lines/markers`` (true lines). The world is :class:`active_sfm_lines.sim_world.SimWorld`,
+and ``lines/markers`` (true lines). The world is :class:`active_sfm_lines.sim.world.SimWorld`,
 advanced to the node clock at every callback, so use_sim_time works.
 
 With ``measurements: image`` it publishes no normals: it renders the world lines (segments
