@@ -6,9 +6,9 @@
   through ``active-sfm-lines record``.
 * :func:`record_demo`: the closed-loop demo (ros/loop.py) with a BagRecorder in the same
   executor; for ``active-sfm-lines demo --record PATH``.
-* :func:`record_sim`: a seeded simulated run (:class:`active_sfm_lines.sim.world.SimWorld`) written straight to
-  a bag without DDS (odom, lines/normals or camera images, ground_truth/lines), for tests and
-  benchmarks of the replay.
+* :func:`record_sim`: a seeded simulated run (:class:`~active_sfm_lines.sim.world.SimWorld`)
+  written straight to a bag without DDS (odom, lines/normals or camera images,
+  ground_truth/lines), for tests and benchmarks of the replay.
 """
 
 import signal

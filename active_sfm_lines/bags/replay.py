@@ -98,7 +98,8 @@ def make_estimator(params):
 class NodeCore:
     """The estimator node's message handling, without rclpy: messages in, estimates out.
 
-    Calls the same :mod:`active_sfm_lines.ros.estimator_io` functions as ``EstimatorNode``; rejected input
+    Calls the same :mod:`~active_sfm_lines.ros.estimator_io` functions as ``EstimatorNode``;
+    rejected input
     is counted (and the first reasons kept) instead of logged.
     """
 

@@ -1,7 +1,8 @@
 """The line tracker's message handling, shared by the line_tracker node and the offline replay.
 
 ROS-free (message classes only, no rclpy): camera_info -> camera, image -> size and stamp
-checks, grey conversion, (re)initialisation, :meth:`active_sfm_lines.vision.tracker.LineTracker.update` and the
+checks, grey conversion, (re)initialisation,
+:meth:`~active_sfm_lines.vision.tracker.LineTracker.update` and the
 ``lines/normals`` cloud. Input to drop raises :class:`Dropped` (a ValueError with a kind, so
 the node can throttle each kind on its own); the node logs, the replay counts.
 """
