@@ -49,9 +49,14 @@ def direct(bag, params=None):
     return out
 
 
-def read_estimates(bag):
+def read_estimates(bag, images=False):
+    """Estimates of an output bag; from images it also holds the tracker's two topics."""
+    want = {'/lines/estimates': 'sensor_msgs/msg/PointCloud2'}
+    if images:
+        want.update({'/lines/normals': 'sensor_msgs/msg/PointCloud2',
+                     '/lines/segments': 'sensor_msgs/msg/PointCloud2'})
     with BagReader(bag) as rd:
-        assert rd.topics() == {'/lines/estimates': 'sensor_msgs/msg/PointCloud2'}
+        assert rd.topics() == want
         return {msgs.stamp_to_sec(m.header.stamp): (m.header.frame_id,) + tuple(
             msgs.cloud_to_estimates(m)) for _, _, m in rd.messages(['lines/estimates'])}
 
@@ -349,14 +354,26 @@ def test_image_bag_runs_the_tracker_first(tmp_path, capsys):
     assert counts['camera/image_raw'] == 46 and 'lines/normals' not in counts
     out = tmp_path / 'o'
     rc, stdout, _ = run_cli(['replay', str(bag), '-o', str(out), '--no-figures', '--json',
-                             str(tmp_path / 's.json')], capsys)
+                             str(tmp_path / 's.json'), '--overlays', str(tmp_path / 'ov')],
+                            capsys)
     assert rc == 0, stdout
     s = json.loads((tmp_path / 's.json').read_text())
     assert s['input'] == 'images' and s['tracker']['frames'] == 46
+    assert len(list((tmp_path / 'ov').glob('overlay.*.png'))) == 46
+    # the tracker's lines/normals and lines/segments go into the output bag, same headers
+    with BagReader(out / 'estimates') as rd:
+        got = {}
+        for topic, _, m in rd.messages(['lines/normals', 'lines/segments']):
+            got.setdefault(topic.lstrip('/'), []).append(m)
+    assert len(got['lines/normals']) == len(got['lines/segments']) == 46
+    for n, g in zip(got['lines/normals'], got['lines/segments']):
+        assert n.header.stamp == g.header.stamp and n.header.frame_id == g.header.frame_id
+        ids, ends = msgs.cloud_to_segments(g)
+        assert np.array_equal(ids, msgs.cloud_to_normals(n)[0]) and ends.shape == (3, 2, 2)
     assert s['tracker']['init_frame'] == 0 and len(s['lines']) == 3
     assert sorted(ln['truth_id'] for ln in s['lines']) == [0, 1, 2]
     assert all(np.isfinite(ln['error']) for ln in s['lines'])
-    est = read_estimates(out / 'estimates')
+    est = read_estimates(out / 'estimates', images=True)
     assert len(est) == 46
     # the image stamps carry through the tracker to the estimates
     with BagReader(bag) as rd:

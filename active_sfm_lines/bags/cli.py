@@ -46,7 +46,7 @@ def cmd_replay(a):
                    tracker_params_files=a.tracker_params_file or (),
                    tracker_overrides=({'n_lines': a.tracker_lines} if a.tracker_lines else None),
                    overrides=a.param,
-                   figures=not a.no_figures,
+                   figures=not a.no_figures, overlays=a.overlays,
                    storage=a.storage, progress=progress)
     except KeyboardInterrupt:
         print('\nactive-sfm-lines replay: interrupted; no output written', file=sys.stderr)
@@ -127,6 +127,9 @@ def register(sub):
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                    help='storage of the estimates bag (mcap)')
     p.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    p.add_argument('--overlays', metavar='DIR',
+                   help='image bags: write an overlay PNG per image here (sites by state, '
+                        'segments, ids, good-site ratios)')
     g = p.add_mutually_exclusive_group()
     g.add_argument('--progress', dest='progress', action='store_true', default=None,
                    help='progress bar on stderr (default: when stderr is a terminal)')

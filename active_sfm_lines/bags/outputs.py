@@ -21,6 +21,9 @@ from .bagio import BagExistsError, BagWriter
 
 #: The estimates topic of the output bag and its type.
 ESTIMATES = ('lines/estimates', 'sensor_msgs/msg/PointCloud2')
+#: image mode: the tracker's outputs, written into the same bag
+LINES = (('lines/normals', 'sensor_msgs/msg/PointCloud2'),
+         ('lines/segments', 'sensor_msgs/msg/PointCloud2'))
 
 
 class Progress:
@@ -149,6 +152,14 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
             w.add_topic(*ESTIMATES)
             for log_ns, cloud, _, _ in res.est:
                 w.write(ESTIMATES[0], log_ns, cloud)
+            lines = getattr(res, 'lines', None) or []
+            if lines:
+                for name, typ in LINES:
+                    w.add_topic(name, typ)
+                for log_ns, normals, segments in lines:
+                    w.write(LINES[0][0], log_ns, normals)
+                    if segments is not None:
+                        w.write(LINES[1][0], log_ns, segments)
         files = ['estimates/']
         for i, s in sorted(series.items()):
             _write_csv(tmp / f'line_{i}.csv', s)

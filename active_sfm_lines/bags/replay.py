@@ -7,7 +7,9 @@ runs -- on every message in the bag's order (log time, i.e. the order a recorder
 them), as fast as it can, and writes into ``--output``:
 
 * ``estimates/``: a bag with ``lines/estimates`` (the node's layout; header = that of the
-  normals used, log time = the normals' log time in the input bag);
+  normals used, log time = the normals' log time in the input bag); from images also the
+  tracker's ``lines/normals`` and ``lines/segments`` (the line_tracker node's layouts);
+* with ``--overlays DIR`` (images): an overlay PNG per image (sites by state, segments, ids);
 * ``line_<id>.csv``: per line stamp, estimate, chi, eigenvalues, innovation, gain, flags,
   and the error against ``ground_truth/lines`` when the bag has it;
 * ``states.png``, ``errors.png`` (with ground truth), ``eigenvalues.png``, ``velocities.png``;
@@ -153,6 +155,7 @@ class ReplayResult:
         self.wall = 0.0        # seconds spent in the replay loop
         self.bag_duration = 0.0
         self.id_map = {}       # image mode: tracker id -> ground-truth id
+        self.lines = []        # image mode: (log_ns, lines/normals cloud, lines/segments cloud)
 
     def t_ref(self):
         """Time origin: the first ground-truth stamp, else the first estimate's stamp."""
@@ -214,7 +217,7 @@ def _remap_arg(remap):
 
 def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
                tracker_params_files=(), tracker_overrides=None, progress=False,
-               on_message=None):
+               on_message=None, overlays=None):
     """Run the estimator over a bag in memory; return a :class:`ReplayResult`.
 
     :param params: estimator parameters (default: :func:`estimator_params`, the node's
@@ -227,6 +230,8 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
         node's defaults (:func:`tracker_params`); ``tracker_overrides``: then e.g.
         ``{'n_lines': 2}``.
     :param on_message: optional callback ``f(count)`` after every message (tests).
+    :param overlays: image mode: write an overlay PNG per image into this directory (sites by
+        state, segments, ids, good-site ratios).
     :raises BagError, BagTopicError: unreadable bag, missing topics (the message lists the
         topics the bag has).
     """
@@ -259,8 +264,8 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
         role_of = {names[r]: r for r in roles}
         res.counts = {r: 0 for r in roles}
         bar = outputs.Progress(total, progress)
-        tracker = (TrackerCore(tracker_params(tracker_params_files, tracker_overrides))
-                   if input_kind == 'images' else None)
+        tracker = (TrackerCore(tracker_params(tracker_params_files, tracker_overrides),
+                               overlays) if input_kind == 'images' else None)
         t_start = time.perf_counter()
         n = 0
         for topic, log_ns, msg in rd.messages([names[r] for r in roles]):
@@ -284,6 +289,8 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
                 tracker.on_info(msg)
             else:
                 cloud = tracker.on_image(msg)
+                if cloud is not None:
+                    res.lines.append((log_ns, cloud, tracker.segments))
                 out = None if cloud is None else node.on_normals(cloud)
                 if out is not None:
                     res.est.append((log_ns, *out))
@@ -325,8 +332,8 @@ class TrackerCore:
     as the node then publishes nothing).
     """
 
-    def __init__(self, params):
-        """Build from line_tracker parameters (:func:`tracker_params`)."""
+    def __init__(self, params, overlays=None):
+        """Build from line_tracker parameters (:func:`tracker_params`); ``overlays``: a dir."""
         from ..vision.tracker import TrackerParams
         from ..ros.tracker_io import TrackerSession
         ends = params['endpoints']
@@ -341,6 +348,10 @@ class TrackerCore:
         self.time = 0.0
         self.dropped = {'images': 0, 'camera_info': 0}
         self.reasons = {}
+        self.segments = None       # lines/segments cloud of the last image with lines
+        self.overlays = overlays
+        if overlays:
+            os.makedirs(overlays, exist_ok=True)
 
     def on_info(self, msg):
         """Handle a camera_info."""
@@ -355,7 +366,7 @@ class TrackerCore:
         import cv2
         t0 = time.perf_counter()
         try:
-            _, _, _, events, cloud = self.session.process(msg)
+            _, gray, out, events, cloud = self.session.process(msg)
         except (ValueError, cv2.error) as exc:
             self.dropped['images'] += 1
             self.reasons.setdefault('images', str(exc))
@@ -364,6 +375,11 @@ class TrackerCore:
             self.time += time.perf_counter() - t0
         if events['initialised']:
             self.init_frames.append(self.frames)
+        self.segments = events['segments']
+        if self.overlays:
+            from ..vision.evaluate import overlay
+            cv2.imwrite(os.path.join(self.overlays, f'overlay.{self.frames:06d}.png'),
+                        overlay(gray, out, self.session.tracker))
         self.frames += 1
         self.empty += cloud is None
         return cloud
@@ -382,7 +398,7 @@ class TrackerCore:
 
 def replay(bag, output, params_files=(), overwrite=False, remap=None, topics=None,
            input_kind='auto', tracker_params_files=(), tracker_overrides=None, figures=True,
-           storage='mcap', progress=False, on_message=None, overrides=None):
+           storage='mcap', progress=False, on_message=None, overrides=None, overlays=None):
     """Replay ``bag`` and write the outputs into ``output``; return the summary dict.
 
     Parameters as the nodes get them: the schema's defaults, then each of ``params_files``
@@ -402,7 +418,7 @@ def replay(bag, output, params_files=(), overwrite=False, remap=None, topics=Non
     # checked now, so that a bad tracker parameter fails before the bag is read
     tracker_params(tracker_params_files, trk)
     res = replay_bag(bag, params, remap, topics, input_kind, tracker_params_files, trk,
-                     progress, on_message)
+                     progress, on_message, overlays)
     if not res.est:
         raise BagError(f'bag {bag}: no estimate was produced ({res.counts} messages read, '
                        f'dropped {res.dropped}: {res.reasons or "no reason recorded"})')
