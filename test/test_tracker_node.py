@@ -30,8 +30,9 @@ class Harness(Node):
         super().__init__('harness', context=context)
         self.pub_img = self.create_publisher(Image, 'camera/image_raw', OUT_QOS)
         self.pub_info = self.create_publisher(CameraInfo, 'camera/camera_info', OUT_QOS)
-        self.normals, self.debug, self.non_finite = [], [], 0
+        self.normals, self.debug, self.non_finite, self.segments = [], [], 0, []
         self.create_subscription(PointCloud2, 'lines/normals', self._normals, SENSOR_QOS)
+        self.create_subscription(PointCloud2, 'lines/segments', self._segments, SENSOR_QOS)
         self.create_subscription(Image, 'lines/debug_image', self._debug, SENSOR_QOS)
 
     def _normals(self, m):
@@ -39,6 +40,10 @@ class Harness(Node):
         if not np.all(np.isfinite(h)):
             self.non_finite += 1
         self.normals.append((msgs.stamp_to_sec(m.header.stamp), m.header.frame_id, ids, h))
+
+    def _segments(self, m):
+        ids, ends = msgs.cloud_to_segments(m)
+        self.segments.append((msgs.stamp_to_sec(m.header.stamp), m.header.frame_id, ids, ends))
 
     def _debug(self, m):
         self.debug.append(m)
@@ -136,6 +141,15 @@ def test_tracks_images_and_drops_bad_input(ros):
         a = np.arccos(np.clip(np.abs(np.sum(hh * truth, 1)), 0, 1))
         assert a.max() < 2e-3
     assert len(h.debug) == 4 and h.debug[0].encoding == 'bgr8'
+    # lines/segments: the same lines, stamps and frame; the ends lie on the projected segments
+    assert [s[:2] for s in h.segments] == [n[:2] for n in h.normals]
+    proj = world.image_endpoints(cam)
+    for (_, _, ids, ends) in h.segments:
+        assert ids.tolist() == [0, 1, 2] and ends.shape == (3, 2, 2)
+        for e, p in zip(ends, proj):
+            d = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+            off = (e - p[0]) @ np.array([-d[1], d[0]])
+            assert np.abs(off).max() < 2.0, (e, p)
     # 4. bad images: unsupported encoding, size mismatch, truncated data, old stamp
     bad = []
     m = _image(world, cam, t + 1 / 30)
