@@ -7,7 +7,8 @@ tracker runs from LSD (``n_lines`` 4, the default parameters otherwise); in ever
 frame's window of five frames an occluder hides one line, so that the tracker is short of a
 line and re-detection (one LSD tile per ``redetect_interval`` frames) and re-acquisition run.
 The sequence is played forwards and backwards ``passes`` times.
-Goals: median <= 2 ms per frame for 4 lines, 95th percentile (re-detection included) <= 8 ms.
+Goals: median <= 2 ms per frame for 4 lines, 95th percentile (re-detection included) <= 8 ms
+(wall-clock time; the thread CPU time is printed too, for a machine shared with other load).
 """
 
 import argparse
@@ -70,30 +71,39 @@ def main():
     ids = tr.initialize(frames[0], n_lines=4)
     for img in frames[:5]:                       # warm-up (caches, allocator)
         tr.update(img)
-    track_t, short = [], 0
+    track_t, track_cpu, short = [], [], 0
     for img in order:
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         out = tr.update(img)
         track_t.append(time.perf_counter() - t0)
+        track_cpu.append(time.thread_time() - c0)
         short += len(out.ids) < 4
 
     det = SegmentDetector()
     for img in frames[:3]:
         det.detect(img)
-    lsd_t = []
+    lsd_t, lsd_cpu = [], []
     for img in order:
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         det.detect(img)
         lsd_t.append(time.perf_counter() - t0)
+        lsd_cpu.append(time.thread_time() - c0)
 
     tm, tp = stats_ms(track_t)
     lm, lp = stats_ms(lsd_t)
+    cm, cp = stats_ms(track_cpu)
+    clm, clp = stats_ms(lsd_cpu)
     print(f'frames: {len(order)} of 640x480, lines initialised: {len(ids)}, distortion: '
           f'{D is not None}, detector backend: {det.backend}, frames with < 4 lines '
           f'reported: {short}, tracker counters: {tr.stats}')
     print(f'tracking  per frame: median {tm:.3f} ms  p95 {tp:.3f} ms  max '
           f'{1e3 * max(track_t):.3f} ms')
     print(f'{det.backend.upper():<9} per frame: median {lm:.3f} ms  p95 {lp:.3f} ms')
+    print(f'thread CPU time (what this process used, less sensitive to other load): tracking '
+          f'median {cm:.3f} ms p95 {cp:.3f} ms; {det.backend.upper()} median {clm:.3f} ms '
+          f'p95 {clp:.3f} ms')
     print(f'ratio (median full-frame LSD / median tracking): {lm / tm:.1f}x')
     print(f'goal median <= {GOAL_MEDIAN_MS} ms: {"met" if tm <= GOAL_MEDIAN_MS else "NOT met"};'
           f' goal p95 <= {GOAL_P95_MS} ms: {"met" if tp <= GOAL_P95_MS else "NOT met"}')

@@ -42,7 +42,7 @@ line_tracker:
     # every this many frames finds new lines (0: never) [0 .. 1000, read-only]
     redetect_interval: 2
     # tiles the image is cut into for re-detection, visited in turn [1 .. 9, read-only]
-    redetect_tiles: 4
+    redetect_tiles: 9
     # a re-detected line is published after this many good frames [0 .. 100, read-only]
     confirm_frames: 2
     # a lost line takes its id back only on a candidate within this distance (px) of its

@@ -147,7 +147,7 @@ class TrackerParams:
     duplicate_angle: float = math.radians(3.0)
     duplicate_distance: float = 4.0
     redetect_interval: int = 2
-    redetect_tiles: int = 4
+    redetect_tiles: int = 9
     redetect_family: str = 'same'
     confirm_frames: int = 2
     reacquire_distance: float = 6.0
