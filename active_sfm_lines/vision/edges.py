@@ -179,7 +179,8 @@ class EdgeSearch:
             valid &= np.abs(orient) <= tan_max * g * np.abs(inner)
         # strongest valid candidate, slightly favouring the predicted position (a crossing line
         # of equal contrast a few px away must not win)
-        score = np.where(valid, inner - p.offset_penalty * self._absoff, -np.inf)
+        score = inner - np.float32(p.offset_penalty) * self._absoff
+        score[~valid] = -np.inf
         k = score.argmax(1)
         rows = np.arange(len(q))
         ok = valid[rows, k] & inside

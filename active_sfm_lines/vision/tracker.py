@@ -376,8 +376,9 @@ class MovingEdgeLine:
         prev_mid = 0.5 * (prev0 + prev1)
         # normal motion of each end (for the prediction): new end vs the previous line
         if self.h is not None:
-            v0 = ((new0 - prev0) @ old_n) * old_n
-            v1 = ((new1 - prev1) @ old_n) * old_n
+            nx, ny = float(old_n[0]), float(old_n[1])
+            v0 = float((new0[0] - prev0[0]) * nx + (new0[1] - prev0[1]) * ny) * old_n
+            v1 = float((new1[0] - prev1[0]) * nx + (new1[1] - prev1[1]) * ny) * old_n
             self.v0 = 0.5 * (self.v0 + v0) if self.good_frames else v0
             self.v1 = 0.5 * (self.v1 + v1) if self.good_frames else v1
         self.p0, self.p1 = new0, new1
