@@ -45,3 +45,27 @@ def test_convergence_time_definition():
     ct = convergence_time(t, err)
     assert ct[0] == 1.5                        # first time after which it stays below 0.01
     assert np.isnan(ct[1])                     # never below: not converged
+
+
+def test_track_evaluates_a_folder_of_images(tmp_path, capsys):
+    """``track DIR --K``: the table, the JSON summary and overlays, on rendered frames."""
+    import cv2
+
+    from active_sfm_lines.vision.render import demo_sequence, render_lines
+    K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+    seq_dir = tmp_path / 'seq'
+    seq_dir.mkdir()
+    rng = np.random.default_rng(1)
+    for f, s in enumerate(demo_sequence(12, shift=0.05, yaw_deg=-1.0)):
+        cv2.imwrite(str(seq_dir / f'image.{f}.png'), render_lines(s, K, rng=rng))
+    js = tmp_path / 't.json'
+    assert main(['track', str(seq_dir), '--K', '600', '600', '320', '240', '--json', str(js),
+                 '--overlays', str(tmp_path / 'ov'), '--set', 'profile=bar']) == 0
+    out = capsys.readouterr().out
+    assert '| seq | 12 | 3 |' in out
+    r = json.loads(js.read_text())['seq']
+    assert r['tracks'] == 3 and r['track_frames'] == 36 and r['supported_fraction'] >= 0.95
+    assert not r['unexplained_jumps'] and r['frames_with_2'] == 1.0
+    assert len(list((tmp_path / 'ov' / 'seq').glob('overlay.*.png'))) == 12
+    assert main(['track', str(seq_dir), '--K', '600', '600', '320', '240', '--set',
+                 'nonsense=1']) == 2
