@@ -464,17 +464,22 @@ def _line_angle(d1, d2):
 
 def _same_line(a0, a1, b0, b1, max_angle, max_dist):
     """Two undistorted segments are the same line: parallel, close, overlapping."""
-    da = (a1 - a0) / np.linalg.norm(a1 - a0)
-    db = (b1 - b0) / np.linalg.norm(b1 - b0)
-    if _line_angle(da, db) > max_angle:
+    ax, ay = float(a0[0]), float(a0[1])
+    ux, uy = float(a1[0]) - ax, float(a1[1]) - ay
+    vx, vy = float(b1[0]) - float(b0[0]), float(b1[1]) - float(b0[1])
+    la, lb = math.hypot(ux, uy), math.hypot(vx, vy)
+    if la < 1e-12 or lb < 1e-12:
         return False
-    na = np.array([-da[1], da[0]])
-    mb = 0.5 * (b0 + b1)
-    if abs((mb - a0) @ na) > max_dist:
+    ux, uy = ux / la, uy / la
+    if math.acos(min(abs(ux * vx + uy * vy) / lb, 1.0)) > max_angle:
         return False
-    ta = sorted([0.0, float((a1 - a0) @ da)])
-    tb = sorted([float((b0 - a0) @ da), float((b1 - a0) @ da)])
-    return min(ta[1], tb[1]) > max(ta[0], tb[0])
+    mx = 0.5 * (float(b0[0]) + float(b1[0])) - ax
+    my = 0.5 * (float(b0[1]) + float(b1[1])) - ay
+    if abs(mx * -uy + my * ux) > max_dist:
+        return False
+    t0 = (float(b0[0]) - ax) * ux + (float(b0[1]) - ay) * uy
+    t1 = (float(b1[0]) - ax) * ux + (float(b1[1]) - ay) * uy
+    return min(la, max(t0, t1)) > max(0.0, min(t0, t1))
 
 
 def _line_gap(a0, a1, b0, b1):
