@@ -117,7 +117,7 @@ class EdgeSearch:
             nx, ny = nd[:, 0:1], nd[:, 1:2]
         else:
             qd, nd = q, None
-            nx, ny = n[0], n[1]
+            nx, ny = (n[0], n[1]) if n.ndim == 1 else (n[:, 0:1], n[:, 1:2])
         qd32 = qd.astype(np.float32)
         nx32, ny32 = np.float32(nx), np.float32(ny)
         # sample grid: point + o * normal + t * tangent, tangent = (ny, -nx)
@@ -146,9 +146,11 @@ class EdgeSearch:
 
         Args:
             image: (H, W) uint8 image (not checked here).
-            q: site positions in undistorted pixels; n: unit normal of the undistorted line.
+            q: site positions in undistorted pixels; n: unit normal of the undistorted line
+                (2,), or one per site (N, 2) when several lines are searched at once.
             cam: the :class:`~active_sfm_lines.vision.camera.Camera`.
-            family: 'edge' or 'bar'; polarity: +1 or -1, the sign of the tracked contrast.
+            family: 'edge' or 'bar'; polarity: +1 or -1, the sign of the tracked contrast
+                (or (N,) per site).
             cref: None, or (N,) contrasts expected at the sites (NaN: no expectation): a
                 candidate must lie within [min_ratio, max_ratio] times it.
             threshold: absolute contrast threshold (default ``params.threshold``).
@@ -162,7 +164,9 @@ class EdgeSearch:
         thr = p.threshold if threshold is None else threshold
         resp, side, orient, inside, qd, nd = self.responses(image, q, n, cam, family)
         R = self.R
-        if polarity < 0:
+        if np.ndim(polarity):                   # several lines at once: one sign per site
+            resp = resp * np.asarray(polarity, np.float32).reshape(-1, 1)
+        elif polarity < 0:
             resp = -resp
         inner = resp[:, 1:-1]                      # offsets -R..R
         strength = inner - side if side is not None else inner

@@ -310,13 +310,26 @@ class MovingEdgeLine:
         """
         if check:
             check_image(image)
-        p, cam = self.p, self.cam
+        sites = self._sites(use_ratio, n_ext)
+        if sites is None:
+            return self._lose(commit)
+        q, n, cref = sites[:3]
+        search = self._wide_search() if wide else self.edges
+        hit = search.search(image, q, n, self.cam, self.family, self.polarity, cref)
+        return self._finish(sites, hit, commit)
+
+    def _sites(self, use_ratio=True, n_ext=None):
+        """Sites of this frame: (q (N, 2), n (2,), cref (N,) or None, s, a0, d, E, n_int).
+
+        None if the predicted segment is degenerate.
+        """
+        p = self.p
         E = p.extremity_sites if n_ext is None else int(n_ext)
         a0, a1 = self.predicted() if self.h is not None else (self.p0, self.p1)
         dv = a1 - a0
         L = math.sqrt(dv @ dv)
         if L < 1e-6:
-            return self._lose(commit)
+            return None
         d = dv / L
         n = np.array([-d[1], d[0]])
         n_int = max(int(math.ceil(L / p.sample_step)), 1)
@@ -335,8 +348,13 @@ class MovingEdgeLine:
                 cref[interior] = np.interp(s[interior], self._ref_t, self._ref_c)
             elif not use_ratio:
                 cref[E:n_int + 1 + E] = np.nan
-        search = self._wide_search() if wide else self.edges
-        state, found, X, rc = search.search(image, q, n, cam, self.family, self.polarity, cref)
+        return q, n, cref, s, a0, d, E, n_int
+
+    def _finish(self, sites, hit, commit=True):
+        """Fit, extremities, quality and state from the searched sites (see :meth:`track`)."""
+        p, cam = self.p, self.cam
+        q, n, cref, s, a0, d, E, n_int = sites
+        state, found, X, rc = hit
         good = state == GOOD
         gidx = np.flatnonzero(good)
         if gidx.size < max(p.min_sites, 2):
@@ -772,11 +790,10 @@ class LineTracker:
         p = self.params
         self._frame += 1
         new, self._new = self._new, []
-        for ln in self.lines.values():             # loop over the (few) lines
-            if not ln.lost:
-                if not ln.track(image, check=False, commit=False):
-                    # not found at the prediction: once more with twice the range
-                    ln.track(image, check=False, wide=True)
+        for ln, ok in self._track_all(image):      # loop over the (few) lines
+            if not ok and not ln.lost:
+                # not found at the prediction: once more with twice the range
+                ln.track(image, check=False, wide=True)
         self._resolve_duplicates()
         reacquired = []
         for tid, ln in list(self.lines.items()):
@@ -798,6 +815,41 @@ class LineTracker:
                 and self._frame % p.redetect_interval == 0):
             reacquired += self._redetect(image, new)
         return self._output(reacquired, new)
+
+    def _track_all(self, image):
+        """Track every active line, the site search batched per edge-model family.
+
+        Returns [(line, tracked)]; a line not tracked is left unchanged (retried by the caller).
+        """
+        groups = {}
+        out = []
+        for ln in self.lines.values():
+            if ln.lost:
+                continue
+            sites = ln._sites()
+            if sites is None:
+                out.append((ln, False))
+                continue
+            groups.setdefault(ln.family, []).append((ln, sites))
+        for fam, items in groups.items():
+            if len(items) == 1:
+                ln, sites = items[0]
+                hit = self.edges.search(image, sites[0], sites[1], self.cam, fam, ln.polarity,
+                                        sites[2])
+                out.append((ln, ln._finish(sites, hit, commit=False)))
+                continue
+            sizes = [len(st[0]) for _, st in items]
+            q = np.concatenate([st[0] for _, st in items])
+            n = np.repeat(np.stack([st[1] for _, st in items]), sizes, axis=0)
+            pol = np.repeat([ln.polarity for ln, _ in items], sizes)
+            crefs = [st[2] if st[2] is not None else np.full(k, np.nan, np.float32)
+                     for (_, st), k in zip(items, sizes)]
+            hit = self.edges.search(image, q, n, self.cam, fam, pol, np.concatenate(crefs))
+            cuts = np.cumsum(sizes)[:-1]
+            parts = [np.split(a, cuts) for a in hit]
+            for j, (ln, sites) in enumerate(items):
+                out.append((ln, ln._finish(sites, tuple(a[j] for a in parts), commit=False)))
+        return out
 
     def _resolve_duplicates(self):
         """If two tracks collapsed onto one line, the one that jumped there is lost.
