@@ -5,6 +5,10 @@
 # `python -m active_sfm_lines.params --write-config config/`; edit the schema, not this file.
 estimator:
   ros__parameters:
+    # estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule below)
+    # or 'filter' (the per-line EKF of docs/line_filter.md); both run on every message, so a
+    # change at run time takes effect on the next estimate [one of observer, filter]
+    method: observer
     # observer gain alpha of eq. (obs_z) at the start of a line [0.001 .. 1e6]
     # with the schedule below it decays to alpha_final as the line gets excited (exp(-int
     # sigma_1^2 dt / alpha_info)): a fast transient, then a long average of the odometry
@@ -24,6 +28,13 @@ estimator:
     max_gap: 0.5
     # hold the newest odometry twist this long (s) past its stamp [0 .. 1]
     odom_hold: 0.05
+    # filter: std (rad) of the measured normals h per tangent axis [1e-7 .. 0.5]
+    noise_h: 0.0005
+    # filter: relative std of each odometry twist component (0 = exact odometry) [0 .. 1]
+    noise_twist: 0.02
+    # filter: a line is reported converged when its largest std (chart coordinates: rad, 1/m)
+    # is at most this [1e-9 .. 10]
+    converged_std: 0.01
     # longest RK4 sub-step (s) [0.0001 .. 0.1, read-only]
     max_substep: 0.034
     # low-pass time constant (s) on odometry twists, 0 = off [0 .. 5, read-only]

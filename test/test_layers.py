@@ -104,7 +104,7 @@ def test_import_parser_sees_relative_imports():
     """The folder check can fail: it resolves a node's relative imports to absolute names."""
     m = 'active_sfm_lines.ros.nodes.estimator'
     names = _package_imports(os.path.join(ROOT, *m.split('.')) + '.py', m)
-    assert 'active_sfm_lines.core.estimator' in names
+    assert 'active_sfm_lines.core.methods' in names       # from ...core.methods import
     assert 'active_sfm_lines.params' in names
 
 

@@ -232,7 +232,7 @@ def test_bad_input_is_dropped_and_nothing_non_finite_is_published():
         assert h.count['cmd_vel'] > 50 and h.count['sim_odom'] > 50, h.count
         assert int(h.last_status['dropped_messages']) > 100
         assert int(h.last_status['interval_resets']) >= 1     # the 10 s gap
-        assert est.core.obs.n_lines == 2
+        assert est.core.observer.obs.n_lines == 2 and est.core.filter.n_lines == 2
         assert np.all(np.isfinite(sim.world.u)) and np.all(np.isfinite(sim.world.p))
     finally:
         ex.shutdown()

@@ -35,7 +35,7 @@ from .. import params as schema
 from . import outputs
 from .bagio import BagError, BagReader
 from ..core.extrinsic import Extrinsic
-from ..core.estimator import Estimator
+from ..core.methods import MethodEstimator
 from ..ros.estimator_io import handle_normals, handle_odom
 from ..ros.paths import config_file
 
@@ -90,9 +90,9 @@ def estimator_params(params_files=(), overrides=None):
 
 
 def make_estimator(params):
-    """Build the Estimator the node builds from the same parameters (see nodes/estimator.py)."""
+    """Build the core the node builds from the same parameters (see nodes/estimator.py)."""
     ext = Extrinsic.from_rpy(list(params['camera_xyz']), list(params['camera_rpy']))
-    return Estimator(ext, **{q.name: params[q.name] for q in schema.ESTIMATOR_CORE})
+    return MethodEstimator(ext, **{q.name: params[q.name] for q in schema.ESTIMATOR_CORE})
 
 
 class NodeCore:

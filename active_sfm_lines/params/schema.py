@@ -20,6 +20,8 @@ import math
 
 from ..core.estimator import Estimator
 from ..core.extrinsic import Extrinsic
+from ..core.line_filter import LineFilter
+from ..core.methods import METHODS, MethodEstimator
 from ..core.supervisor import Controller
 from ..sim.world import SimCamera, DEFAULT_K, SimWorld
 from ..vision.tracker import TrackerParams
@@ -114,8 +116,15 @@ EXTRINSIC = (
 # estimator
 # --------------------------------------------------------------------------------------------
 
-#: the estimator's parameters that go to :class:`core.estimator.Estimator` (same names)
+#: the estimator's parameters that go to :class:`core.methods.MethodEstimator` (same names):
+#: the method, the observer's (:class:`core.estimator.Estimator`) and the line filter's
+#: (:class:`core.line_filter.LineFilter`)
 ESTIMATOR_CORE = (
+    Param('method', _arg(MethodEstimator, 'method'),
+          "estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule "
+          "below) or 'filter' (the per-line EKF of docs/line_filter.md); both run on every "
+          'message, so a change at run time takes effect on the next estimate',
+          choices=METHODS),
     Param('alpha', _arg(Estimator, 'alpha'),
           'observer gain alpha of eq. (obs_z) at the start of a line', 1e-3, 1e6,
           note='with the schedule below it decays to alpha_final as the line gets excited '
@@ -136,6 +145,14 @@ ESTIMATOR_CORE = (
           'restart the interval', 0.001, 10.0),
     Param('odom_hold', _arg(Estimator, 'odom_hold'),
           'hold the newest odometry twist this long (s) past its stamp', 0.0, 1.0),
+    Param('noise_h', _arg(LineFilter, 'noise_h'),
+          'filter: std (rad) of the measured normals h per tangent axis', 1e-7, 0.5),
+    Param('noise_twist', _arg(LineFilter, 'noise_twist'),
+          'filter: relative std of each odometry twist component (0 = exact odometry)',
+          0.0, 1.0),
+    Param('converged_std', _arg(LineFilter, 'converged_std'),
+          'filter: a line is reported converged when its largest std (chart coordinates: '
+          'rad, 1/m) is at most this', 1e-9, 10.0),
     Param('max_substep', _arg(Estimator, 'max_substep'), 'longest RK4 sub-step (s)',
           1e-4, 0.1, read_only=True),
     Param('odom_smoothing', _arg(Estimator, 'odom_smoothing'),

@@ -18,12 +18,14 @@ from .common import (declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result, run,
                      warn_dropped)
 from .. import msgs
 from ... import params as schema
-from ...core.estimator import Estimator
+from ...core.methods import MethodEstimator
 from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
 from ..estimator_io import handle_normals, handle_odom
 
-#: parameters of the core that can be changed at run time, with their ranges
-RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}
+#: numeric parameters of the core that can be changed at run time, with their ranges (and
+#: ``method``, a string, also changeable at run time)
+RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE
+          if not p.read_only and p.lo is not None}
 
 
 class EstimatorNode(Node):
@@ -37,7 +39,8 @@ class EstimatorNode(Node):
         self.camera_frame, self.base_frame = v['camera_frame'], v['base_frame']
         self.half_length, self.aux_period = v['marker_half_length'], v['aux_period']
         self.t_aux = None
-        self.core = Estimator(extrinsic(v), **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
+        self.core = MethodEstimator(extrinsic(v),
+                                    **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_est = self.create_publisher(PointCloud2, 'lines/estimates', OUT_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'lines/markers', OUT_QOS)
@@ -48,12 +51,15 @@ class EstimatorNode(Node):
         self.n_normals, self.n_reported, self.last_result = 0, 0, None
         self.status_limit = StampThrottle()
         self.diagnostics = NodeDiagnostics(self, 'line estimation', self._diagnostics, OUT_QOS)
-        self.get_logger().info(f'estimator ready (alpha {self.core.alpha:g})')
+        self.get_logger().info(f'estimator ready (method {self.core.method}, alpha '
+                               f'{self.core.alpha:g})')
 
     def _on_set(self, params):
         kw = {}
         for prm in params:
-            if prm.name in RANGES:
+            if prm.name == 'method':
+                kw['method'] = prm.value
+            elif prm.name in RANGES:
                 kw[prm.name] = float(prm.value)
             elif prm.name == 'marker_half_length':
                 if not prm.value > 0:
@@ -118,9 +124,14 @@ class EstimatorNode(Node):
                              'sigma2': s2, 'innovation': float(r['innovation'][j]),
                              'depth': float(r['l'][j]), 'gain': float(r['gain'][j]),
                              'converged': bool(r['converged'][j]),
-                             'interval_reset': bool(r['reset'][j])})
+                             'interval_reset': bool(r['reset'][j]),
+                             # the filter's uncertainty (it runs with either method)
+                             'std_max': float(r['std_max'][j]),
+                             'info_eig': np.asarray(r['info_eig'][j], float),
+                             'depth_std': float(r['sigma_l'][j])})
         return msgs.status_array(header, 'estimator', 'active_sfm_lines', per_line,
-                                 values={'alpha': self.core.alpha,
+                                 values={'method': self.core.method,
+                                         'alpha': self.core.alpha,
                                          'alpha_final': self.core.alpha_final,
                                          'interval_resets': self.core.resets,
                                          'dropped_messages': self.dropped})
@@ -134,7 +145,8 @@ class EstimatorNode(Node):
         failed = 0 if r is None else int(np.count_nonzero(r['failed']))
         values = {'lines': n, 'converged': conv, 'failed': failed,
                   'normals_received': self.n_normals, 'dropped_messages': self.dropped,
-                  'interval_resets': self.core.resets, 'alpha': self.core.alpha}
+                  'interval_resets': self.core.resets, 'alpha': self.core.alpha,
+                  'method': self.core.method}
         if not fresh:
             return WARN, ('no normals for a period' if self.n_normals
                           else 'waiting for normals'), values
