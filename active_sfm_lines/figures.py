@@ -240,3 +240,41 @@ def replay_figures(res, series, out_dir):
     ax.legend(fontsize=7)
     names.append(save(fig, 'velocities.png'))
     return names
+
+
+def compare_figure(series_by_method, path, ground_truth=True):
+    """Error over time of every method (``replay --compare``), one panel per line.
+
+    ``series_by_method``: {method: {id: series}} as :meth:`ReplayResult.series` gives them.
+    With ground truth the error against it; without, each method's disagreement with the
+    batch fit at the same stamp (the paper's error between the two estimates).
+    """
+    ids = sorted(set().union(*[set(s) for s in series_by_method.values()]))
+    fig, axes = plt.subplots(len(ids), 1, figsize=(7, 2.4 * max(len(ids), 1) + 0.6),
+                             sharex=True, squeeze=False)
+    style = {'observer': ('C0', '-'), 'filter': ('C1', '-'), 'batch': ('k', '--')}
+    ref = series_by_method.get('batch', {})
+    for ax, i in zip(axes[:, 0], ids):
+        for m, series in series_by_method.items():
+            c, ls = style.get(m, (None, '-'))
+            if ground_truth:
+                s = series.get(i)
+                if s is None or s['error'] is None:
+                    continue
+                t, e = s['t'], s['error']
+            else:
+                if m == 'batch':
+                    continue
+                one = {i: series[i]} if i in series else {}
+                got = metrics.disagreement_series(one, ref).get(i)
+                if got is None:
+                    continue
+                t, e = got
+            ax.semilogy(t, np.maximum(e, 1e-7), color=c, ls=ls, lw=1.0, label=m)
+        ax.axhline(metrics.CONVERGENCE_THRESHOLD, color='k', lw=0.5, ls=':')
+        ax.set_ylabel(f'line {i}')
+        ax.legend(fontsize=7, loc='upper right')
+    axes[-1, 0].set_xlabel('t (s)')
+    axes[0, 0].set_title('error ||L - L_est|| vs ground_truth/lines' if ground_truth else
+                         'disagreement with the batch fit ||L_method - L_batch||')
+    return _save(fig, path, dpi=100)

@@ -45,13 +45,17 @@ def cmd_replay(a):
                    remap=_remaps(a.remap), topics=topics, input_kind=a.input,
                    tracker_params_files=a.tracker_params_file or (),
                    tracker_overrides=({'n_lines': a.tracker_lines} if a.tracker_lines else None),
-                   overrides=a.param,
+                   overrides=a.param, method=a.method, compare=a.compare, loss=a.loss,
+                   loss_scale=a.loss_scale,
                    figures=not a.no_figures,
                    storage=a.storage, progress=progress)
     except KeyboardInterrupt:
         print('\nactive-sfm-lines replay: interrupted; no output written', file=sys.stderr)
         return 130
     print(s.pop('table'))
+    if 'compare' in s:
+        print('\ncompare (observer, filter, batch):\n')
+        print(s['compare'].pop('table'))
     for ln in s['lines']:
         c = ln['convergence_time']
         if ln['error'] is not None:
@@ -110,6 +114,18 @@ def register(sub):
     p.add_argument('-p', '--param', action='append', metavar='NAME:=VALUE',
                    help='estimator parameter override after the files, like ros2 -p '
                         '(repeatable; line_tracker:NAME:=VALUE for the tracker of image bags)')
+    p.add_argument('--method', choices=('observer', 'filter', 'batch'), default=None,
+                   help="estimates written: the node's observer or filter (sets the estimator "
+                        "parameter method), or 'batch': all of the bag's data fitted at once "
+                        '(default: the parameter method, observer)')
+    p.add_argument('--compare', action='store_true',
+                   help='run observer, filter and batch on the bag: one table per line (final '
+                        'error and convergence time with ground truth, otherwise their '
+                        'disagreement) and compare.png, error over time of all three')
+    p.add_argument('--loss', choices=('l2', 'huber', 'cauchy'), default='l2',
+                   help='batch: robust loss (l2)')
+    p.add_argument('--loss-scale', type=float, default=3.0,
+                   help='batch: scale of the robust loss in units of noise_h (3.0)')
     p.add_argument('--input', choices=('auto', 'normals', 'images'), default='auto',
                    help='lines/normals, or camera images through the tracker (auto: normals '
                         'if the bag has them)')

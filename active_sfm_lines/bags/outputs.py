@@ -100,7 +100,7 @@ def summarize(res, series):
             entry['truth_id'] = res.id_map.get(i)
         lines.append(entry)
     speed = res.bag_duration / res.wall if res.wall > 0 else None
-    out = {'lines': lines, 'input': res.input, 'messages': res.counts,
+    out = {'lines': lines, 'method': res.method, 'input': res.input, 'messages': res.counts,
            'estimates': len(res.est), 'dropped': res.dropped, 'drop_reasons': res.reasons,
            'bag_duration': res.bag_duration, 'replay_wall_time': res.wall,
            'speed': speed, 'ground_truth': bool(res.truth)}
@@ -134,10 +134,11 @@ def check_output(out, overwrite):
                              'output (no summary.json); not replacing it')
 
 
-def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
+def write(out, overwrite, res, series, summary, storage='mcap', figures=True, extra=None):
     """Write the estimates bag, one CSV per line, figures and the summary into ``out``.
 
     Returns the summary table (markdown). ``summary['files']`` lists what was written.
+    ``extra``: optional ``f(directory) -> [file names]`` writing more files (``--compare``).
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial', dir=out.parent))
@@ -156,6 +157,8 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
         if figures:
             from ..figures import replay_figures
             files += replay_figures(res, series, str(tmp))
+        if extra is not None:
+            files += extra(tmp)
         summary['files'] = files + ['summary.md', 'summary.json']
         table = format_table(summary)
         (tmp / 'summary.md').write_text(table + '\n')

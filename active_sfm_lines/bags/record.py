@@ -9,6 +9,9 @@
 * :func:`record_sim`: a seeded simulated run (:class:`sim_world.SimWorld`) written straight to
   a bag without DDS (odom, lines/normals or camera images, ground_truth/lines), for tests and
   benchmarks of the replay.
+* :func:`record_passive`: the passive runs of the line-filter acceptance
+  (:func:`sim.passive.passive_run`: straight drive, arc, rotation in place, slow creep)
+  written the same way.
 """
 
 import signal
@@ -20,7 +23,8 @@ from ..ros import msgs
 from ..ros.nodes.recorder import BagRecorder
 from .bagio import BagWriter
 
-__all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS', 'demo_topics',
+__all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'record_passive',
+           'DEMO_TOPICS', 'demo_topics',
            'DEFAULT_TOPICS', 'parse_topics']
 
 #: Topics of the closed-loop demo and their types (the interface of docs/nodes.md).
@@ -229,3 +233,61 @@ def record_sim(path, duration=5.0, n_lines=3, seed=0, storage='mcap', overwrite=
                 put('lines/normals', ns, msgs.normals_to_cloud(header, ids, h))
             put('ground_truth/lines', ns, msgs.estimates_to_cloud(header, ids_t, d, h_t, l))
     return counts
+
+
+def record_passive(path, motion='straight', duration=12.0, seed=0, odom_noise=0.0,
+                   normal_noise=0.0, storage='mcap', overwrite=False, odom_rate=50.0,
+                   normals_rate=30.0, camera_frame='camera_optical_frame'):
+    """Write a passive run (:func:`sim.passive.passive_run`) into a bag; return the counts.
+
+    ``motion``: a name of :data:`sim.passive.MOTIONS`. Topics ``odom``, ``lines/normals``
+    and ``ground_truth/lines`` as :func:`record_sim` writes them (stamps from 1.7e9 s, log
+    time = stamp, odometry first at equal stamps); the rotation in place has its camera
+    :data:`sim.passive.ROTATION_MOUNT` m ahead of the axis, so replay such a bag with
+    ``-p camera_xyz:=[0.25, 0.0, 0.3]`` (:func:`passive_params` gives the overrides).
+    """
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
+
+    from ..sim.passive import passive_run
+    run = passive_run(motion, duration=duration, seed=seed, odom_noise=odom_noise,
+                      normal_noise=normal_noise, odom_rate=odom_rate,
+                      normals_rate=normals_rate)
+    counts = {}
+    with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+        for topic, typ in (('odom', 'nav_msgs/msg/Odometry'),
+                           ('lines/normals', 'sensor_msgs/msg/PointCloud2'),
+                           ('ground_truth/lines', 'sensor_msgs/msg/PointCloud2')):
+            w.add_topic(topic, typ)
+
+        def put(topic, ns, msg):
+            w.write(topic, ns, serialize_message(msg))
+            counts[topic] = counts.get(topic, 0) + 1
+
+        def stamp_of(t):
+            ns = T0_NS + int(round(t * 1e9))
+            return ns, Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        for kind, i in run.events:
+            if kind == 'odom':
+                ns, stamp = stamp_of(run.odom_t[i])
+                put('odom', ns, msgs.odom_msg(Header(stamp=stamp, frame_id='odom'),
+                                              'base_link', run.odom_pose[i], run.odom_v[i],
+                                              run.odom_w[i]))
+                continue
+            t, ids, h = run.normals[i]
+            _, ids_t, d, l, h_t = run.truth[i]
+            ns, stamp = stamp_of(t)
+            header = Header(stamp=stamp, frame_id=camera_frame)
+            put('lines/normals', ns, msgs.normals_to_cloud(header, ids, h))
+            put('ground_truth/lines', ns, msgs.estimates_to_cloud(header, ids_t, d, h_t, l))
+    return counts
+
+
+def passive_params(motion):
+    """Estimator overrides a passive bag needs: the camera mount of the rotation in place."""
+    from ..sim.passive import ROTATION_MOUNT
+    from ..core.extrinsic import Extrinsic
+    if motion != 'rotation':
+        return {}
+    return {'camera_xyz': [ROTATION_MOUNT, 0.0, float(Extrinsic().t[2])]}

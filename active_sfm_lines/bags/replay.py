@@ -132,6 +132,10 @@ class NodeCore:
             return None
 
 
+#: The methods a replay can report: the node's two and the batch fit of the whole bag.
+REPLAY_METHODS = ('observer', 'filter', 'batch')
+
+
 # --------------------------------------------------------------------------------------------
 # Replay
 # --------------------------------------------------------------------------------------------
@@ -152,6 +156,9 @@ class ReplayResult:
         self.wall = 0.0        # seconds spent in the replay loop
         self.bag_duration = 0.0
         self.id_map = {}       # image mode: tracker id -> ground-truth id
+        self.normals = []      # with keep: accepted normals (t, ids, h) as the core got them
+        self.alt = {}          # with keep: {'observer'|'filter': [(log_ns, None, t, result)]}
+        self.method = None     # method of ``est``: 'observer', 'filter' or 'batch'
 
     def t_ref(self):
         """Time origin: the first ground-truth stamp, else the first estimate's stamp."""
@@ -159,10 +166,14 @@ class ReplayResult:
             return min(self.truth)
         return self.est[0][2] if self.est else 0.0
 
-    def series(self):
-        """Per id dict of arrays: t (relative), stamp, d, l, h, chi, sigma2, innovation, ..."""
+    def series(self, est=None):
+        """Per id dict of arrays: t (relative), stamp, d, l, h, chi, sigma2, innovation, ...
+
+        ``est``: entries (log_ns, cloud, t, result) (default :attr:`est`, the published ones;
+        e.g. ``self.alt['filter']``).
+        """
         rows = {}
-        for _, _, t, r in self.est:
+        for _, _, t, r in (self.est if est is None else est):
             for j, i in enumerate(r['ids'].tolist()):
                 rows.setdefault(int(i), []).append((t, j, r))
         t0 = self.t_ref()
@@ -171,8 +182,8 @@ class ReplayResult:
             s = {'stamp': np.array([t for t, _, _ in items])}
             s['t'] = s['stamp'] - t0
             for key in ('d', 'l', 'h', 'chi', 'sigma2', 'innovation', 'gain', 'converged',
-                        'reset', 'failed'):
-                s[key] = np.array([r[key][j] for _, j, r in items])
+                        'reset', 'failed', 'std_max'):
+                s[key] = np.array([r[key][j] if key in r else np.nan for _, j, r in items])
             s['error'] = self._errors(i, s)
             out[i] = s
         return out
@@ -213,7 +224,7 @@ def _remap_arg(remap):
 
 def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
                tracker_params_files=(), tracker_overrides=None, progress=False,
-               on_message=None):
+               on_message=None, keep=False):
     """Run the estimator over a bag in memory; return a :class:`ReplayResult`.
 
     :param params: estimator parameters (default: :func:`estimator_params`, the node's
@@ -226,6 +237,8 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
         node's defaults (:func:`tracker_params`); ``tracker_overrides``: then e.g.
         ``{'n_lines': 2}``.
     :param on_message: optional callback ``f(count)`` after every message (tests).
+    :param keep: also keep the accepted normals (``res.normals``, for a batch fit) and both
+        cores' results of every message (``res.alt``, for ``--compare``).
     :raises BagError, BagTopicError: unreadable bag, missing topics (the message lists the
         topics the bag has).
     """
@@ -236,6 +249,18 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
     types = {role: t for role, (_, t) in TOPICS.items()}
     res = ReplayResult()
     node = NodeCore(params)
+    res.method = node.core.method
+    if keep:
+        res.alt = {'observer': [], 'filter': []}
+
+    def accepted(log_ns, out, cloud_in):
+        res.est.append((log_ns, *out))
+        if keep:
+            t = out[1]
+            res.normals.append((t, *msgs.cloud_to_normals(cloud_in)))
+            for m, r in node.core.last.items():
+                if r is not None:
+                    res.alt[m].append((log_ns, None, t, r))
     with BagReader(bag, remap=_remap_arg(remap)) as rd:
         have = {n.lstrip('/'): t for n, t in rd.topics().items()}
 
@@ -272,7 +297,7 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
             elif role == 'normals':
                 out = node.on_normals(msg)
                 if out is not None:
-                    res.est.append((log_ns, *out))
+                    accepted(log_ns, out, msg)
             elif role == 'truth':
                 try:
                     ids, d, h, l = msgs.cloud_to_estimates(msg)   # noqa: E741
@@ -285,7 +310,7 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
                 cloud = tracker.on_image(msg)
                 out = None if cloud is None else node.on_normals(cloud)
                 if out is not None:
-                    res.est.append((log_ns, *out))
+                    accepted(log_ns, out, cloud)
             n += 1
             bar.update(n)
             if on_message is not None:
@@ -381,7 +406,8 @@ class TrackerCore:
 
 def replay(bag, output, params_files=(), overwrite=False, remap=None, topics=None,
            input_kind='auto', tracker_params_files=(), tracker_overrides=None, figures=True,
-           storage='mcap', progress=False, on_message=None, overrides=None):
+           storage='mcap', progress=False, on_message=None, overrides=None, method=None,
+           compare=False, loss='l2', loss_scale=3.0):
     """Replay ``bag`` and write the outputs into ``output``; return the summary dict.
 
     Parameters as the nodes get them: the schema's defaults, then each of ``params_files``
@@ -389,27 +415,70 @@ def replay(bag, output, params_files=(), overwrite=False, remap=None, topics=Non
     ``overrides``: ``NAME:=VALUE`` strings for the estimator, ``line_tracker:NAME:=VALUE``
     for the tracker (``estimator:NAME:=VALUE`` also works), or {node: {name: value}}.
 
+    ``method``: the estimates written ('observer' or 'filter' set the estimator parameter
+    ``method``; 'batch' fits all of the bag's data at once, :func:`compare.batch_estimates`,
+    with ``loss`` 'l2', 'huber' or 'cauchy' and ``loss_scale``); None: the parameter's
+    value. ``compare``: also run all three and write ``compare.md``, ``compare.png`` and the
+    summary's ``compare`` (one table per line, :func:`compare.compare`).
+
     Everything is written into a temporary sibling directory renamed to ``output`` at the
     end; on any exception (KeyboardInterrupt included) nothing is left behind.
     """
+    from . import compare as cmp
+    if method is not None and method not in REPLAY_METHODS:
+        raise ValueError(f"method must be one of {', '.join(REPLAY_METHODS)}; got {method!r}")
     out = Path(os.path.abspath(os.fspath(output)))
     outputs.check_output(out, overwrite)
     if not isinstance(overrides, dict):
         overrides = schema.split_overrides(overrides, ('estimator', 'line_tracker'))
-    params = estimator_params(params_files, overrides.get('estimator'))
+    est_over = dict(overrides.get('estimator') or {})
+    if method in ('observer', 'filter'):
+        est_over['method'] = method
+    params = estimator_params(params_files, est_over)
     trk = dict(overrides.get('line_tracker') or {}, **(tracker_overrides or {}))
     # checked now, so that a bad tracker parameter fails before the bag is read
     tracker_params(tracker_params_files, trk)
+    batch = method == 'batch' or compare
     res = replay_bag(bag, params, remap, topics, input_kind, tracker_params_files, trk,
-                     progress, on_message)
+                     progress, on_message, keep=batch)
     if not res.est:
         raise BagError(f'bag {bag}: no estimate was produced ({res.counts} messages read, '
                        f'dropped {res.dropped}: {res.reasons or "no reason recorded"})')
+    write_extra, comparison = None, None
+    if batch:
+        t0 = time.perf_counter()
+        b_est = cmp.batch_estimates(res, params, loss, loss_scale)
+        t_batch = time.perf_counter() - t0
+        if not b_est:
+            raise BagError(f'bag {bag}: the batch fitted no line (each needs at least 10 '
+                           'normals with odometry)')
+    if compare:
+        by_method = {'observer': res.series(res.alt['observer']),
+                     'filter': res.series(res.alt['filter']), 'batch': res.series(b_est)}
+        comparison = cmp.compare(by_method, bool(res.truth))
+        comparison['table'] = cmp.format_compare(comparison)
+
+        def extra(directory):
+            (directory / 'compare.md').write_text(comparison['table'])
+            names = ['compare.md']
+            if figures:
+                from ..figures import compare_figure
+                compare_figure(by_method, str(directory / 'compare.png'), bool(res.truth))
+                names.append('compare.png')
+            return names
+        write_extra = extra
+    if method == 'batch':
+        res.est, res.method = b_est, 'batch'
     series = res.series()
     summary = outputs.summarize(res, series)
+    if batch:
+        summary['batch'] = {'loss': loss, 'loss_scale': loss_scale, 'wall_time': t_batch}
+    if comparison is not None:
+        summary['compare'] = comparison
     summary['bag'] = os.path.abspath(os.fspath(bag))
     summary['params_files'] = [os.path.abspath(f) for f in _files(params_files)]
     summary['parameters'] = params
     summary['output'] = str(out)
-    summary['table'] = outputs.write(out, overwrite, res, series, summary, storage, figures)
+    summary['table'] = outputs.write(out, overwrite, res, series, summary, storage, figures,
+                                     write_extra)
     return summary

@@ -119,3 +119,20 @@ def write_json(path, obj):
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         with open(path, 'w') as f:
             json.dump(obj, f, indent=2)
+
+
+def disagreement_series(series, reference):
+    """Error of ``series`` against ``reference`` at the stamps both have, per id: (t, err)."""
+    out = {}
+    for i, s in series.items():
+        r = reference.get(i)
+        if r is None:
+            continue
+        pos = {t: k for k, t in enumerate(r['stamp'].tolist())}
+        ks = [(j, pos[t]) for j, t in enumerate(s['stamp'].tolist()) if t in pos]
+        if not ks:
+            continue
+        a, b = np.array([j for j, _ in ks]), np.array([k for _, k in ks])
+        out[i] = (s['t'][a], line_error(s['d'][a], s['l'][a], s['h'][a],
+                                        r['d'][b], r['l'][b], r['h'][b]))
+    return out

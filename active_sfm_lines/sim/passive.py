@@ -67,6 +67,7 @@ class PassiveRun:
     normals: list = field(default_factory=list)      # (t, ids, h)
     truth: list = field(default_factory=list)        # (t, ids, d, l, h)
     events: list = field(default_factory=list)       # ('odom', i) / ('normals', k) in order
+    odom_pose: list = field(default_factory=list)    # (x, y, yaw) of base_link at odom i
 
     def feed(self, core):
         """Feed the streams in log order into ``core.add_odom`` / ``core.add_normals``.
@@ -114,6 +115,7 @@ def passive_run(motion='straight', duration=12.0, seed=0, odom_noise=0.0, normal
         if kind == 0:
             v, w = world.odom_twist()
             run.events.append(('odom', len(ot)))
+            run.odom_pose.append(world.pose())
             ot.append(t)
             ov.append(v)
             ow.append(w)
