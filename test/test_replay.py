@@ -380,3 +380,65 @@ def test_estimator_params_match_the_node_declarations():
     assert p['alpha'] == 300.0 and p['camera_frame'] == 'camera_optical_frame'
     assert Path(rp.default_params_file()).name == 'estimator.yaml'
     assert os.path.exists(rp.default_params_file())
+
+
+def test_method_filter_and_batch(sim_bag, tmp_path, capsys):
+    """--method filter publishes the filter's estimates; --method batch the fit of all data."""
+    s = {}
+    for m in ('filter', 'batch'):
+        out = tmp_path / m
+        rc, stdout, _ = run_cli(['replay', str(sim_bag), '-o', str(out), '--method', m,
+                                 '--no-figures', '--json', str(tmp_path / f'{m}.json')], capsys)
+        assert rc == 0 and 'final error' in stdout
+        s[m] = json.loads((tmp_path / f'{m}.json').read_text())
+        assert s[m]['method'] == m and [ln['id'] for ln in s[m]['lines']] == [0, 1, 2]
+        assert read_estimates(out / 'estimates'), m
+    ref = direct(sim_bag, rp.estimator_params('', {'method': 'filter'}))
+    for t, (_, ids, d, h, l) in read_estimates(tmp_path / 'filter' / 'estimates').items():
+        assert np.array_equal(ids, ref[t]['ids']) and np.abs(d - ref[t]['d']).max() < 1e-12
+    assert s['batch']['batch']['loss'] == 'l2'
+    for a, b in zip(s['filter']['lines'], s['batch']['lines']):
+        assert a['error'] < 0.01 and b['error'] < 0.01, (a, b)
+    with open(tmp_path / 'batch' / 'line_0.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 121 and rows[0]['gain'] == 'nan'
+    # a robust loss is accepted
+    rc, _, _ = run_cli(['replay', str(sim_bag), '-o', str(tmp_path / 'hub'), '--method',
+                        'batch', '--loss', 'huber', '--no-figures'], capsys)
+    assert rc == 0
+
+
+def test_compare_tables_and_figure(sim_bag, tmp_path, capsys):
+    out = tmp_path / 'cmp'
+    rc, stdout, _ = run_cli(['replay', str(sim_bag), '-o', str(out), '--compare',
+                             '--json', str(tmp_path / 'c.json')], capsys)
+    assert rc == 0
+    assert stdout.count('| method | final error | convergence time (s) |') == 3
+    for m in ('observer', 'filter', 'batch'):
+        assert f'| {m} |' in stdout
+    assert (out / 'compare.png').is_file() and (out / 'compare.md').is_file()
+    c = json.loads((tmp_path / 'c.json').read_text())['compare']
+    assert c['ground_truth'] and [ln['id'] for ln in c['lines']] == [0, 1, 2]
+    for ln in c['lines']:
+        assert set(ln['methods']) == {'observer', 'filter', 'batch'}
+        assert ln['methods']['batch']['convergence_time'] is None      # uses all data
+        for m, e in ln['methods'].items():
+            assert np.isfinite(e['error']), (m, e)
+    # the compare's observer is the published one (default method)
+    s = json.loads((out / 'summary.json').read_text())
+    for a, ln in zip(s['lines'], c['lines']):
+        assert a['error'] == ln['methods']['observer']['error']
+
+    # without ground truth: the disagreement of the methods
+    out = tmp_path / 'nogt'
+    rc, stdout, _ = run_cli(['replay', str(sim_bag), '-o', str(out), '--compare',
+                             '--truth-topic', 'nothing', '--json', str(tmp_path / 'n.json')],
+                            capsys)
+    assert rc == 0 and '| vs observer | vs filter | vs batch |' in stdout
+    c = json.loads((tmp_path / 'n.json').read_text())['compare']
+    assert not c['ground_truth']
+    for ln in c['lines']:
+        f = ln['methods']['filter']['disagreement']
+        assert set(f) == {'observer', 'batch'} and f['batch'] < 0.01
+        assert f['observer'] == ln['methods']['observer']['disagreement']['filter']
+    assert (out / 'compare.png').is_file()
