@@ -38,3 +38,14 @@ def test_one_line_converges_below_0_01_within_8_s():
 def test_three_lines_each_below_0_02_within_10_s():
     rec = run_loop(10.4, sim={'n_lines': 3})
     _check(rec, 3, 10.0, 0.02)
+
+
+def test_method_filter_one_line_below_0_01_within_8_s():
+    """Issue 11: the controller uses whichever estimate the estimator publishes."""
+    rec = run_loop(8.4, sim={'n_lines': 1}, estimator={'method': 'filter'})
+    _check(rec, 1, 8.0, 0.01)
+
+
+def test_method_filter_three_lines_each_below_0_02_within_10_s():
+    rec = run_loop(10.4, sim={'n_lines': 3}, estimator={'method': 'filter'})
+    _check(rec, 3, 10.0, 0.02)

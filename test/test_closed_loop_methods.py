@@ -1,0 +1,62 @@
+"""The closed loop without DDS (the nodes' wiring, deterministic) with either estimation method.
+
+sim_base's world and noise (2 % odometry, 2e-4 rad normals), the node defaults of the
+estimator and controller, 30 Hz normals, 50 Hz odometry and control; the controller uses the
+estimate the estimator publishes. Issue 11: with ``method: filter`` the loop meets the
+closed-loop bounds (one line below 0.01 within 8 s, three below 0.02 within 10 s) at least as
+fast as with the observer. The DDS version is test/test_nodes_closed_loop.py.
+"""
+
+import numpy as np
+import pytest
+
+from active_sfm_lines import params as schema
+from active_sfm_lines.core.geometry import line_error
+from active_sfm_lines.core.methods import MethodEstimator
+from active_sfm_lines.core.metrics import convergence_time
+from active_sfm_lines.core.supervisor import Controller
+from active_sfm_lines.sim.world import SimWorld
+
+
+def closed_loop(n_lines, seed, duration, **est):
+    """Run the loop; return (stamps (T,), errors (T, n_lines)) of the published estimates."""
+    w = SimWorld(n_lines=n_lines, seed=seed)
+    p = dict(schema.defaults('estimator'), **est)
+    e = MethodEstimator(**{q.name: p[q.name] for q in schema.ESTIMATOR_CORE})
+    cd = schema.defaults('controller')
+    c = Controller(**{q.name: cd[q.name] for q in schema.CONTROLLER_CORE})
+    n_odom, n_norm = int(duration * 50) + 1, int(duration * 30) + 1
+    ev = sorted([(k / 50, 0) for k in range(n_odom)] + [(k / 30, 1) for k in range(n_norm)]
+                + [(k / 50 + 1e-4, 2) for k in range(n_odom)])
+    ts, errs = [], []
+    for t, kind in ev:
+        w.advance(t)
+        if kind == 0:
+            e.add_odom(t, *w.odom_twist())
+            c.set_odom(t)
+        elif kind == 1:
+            _, d, l, h_true = w.true_lines()
+            ids, h = w.normals()
+            r = e.add_normals(t, ids, h)
+            c.set_normals(t, ids, h)
+            c.set_estimates(t, t, r['ids'], r['chi'])
+            ts.append(t)
+            errs.append(line_error(d, l, h_true, r['d'], r['l'], r['h']))
+        else:
+            w.set_command(c.step(t)['u'])
+    return np.array(ts), np.array(errs)
+
+
+@pytest.mark.parametrize('n_lines, horizon, threshold', [(1, 8.0, 0.01), (3, 10.0, 0.02)])
+def test_filter_meets_the_closed_loop_bounds_at_least_as_fast_as_the_observer(
+        n_lines, horizon, threshold):
+    for seed in (0, 1):
+        ct = {}
+        for method in ('observer', 'filter'):
+            t, e = closed_loop(n_lines, seed, horizon, method=method)
+            ct[method] = convergence_time(t, e, threshold)
+            print(f'{n_lines} line(s), seed {seed}, {method}: final {e[-1]}, below '
+                  f'{threshold} from {ct[method]} s')
+            assert np.all(e[-1] < threshold) and np.all(np.isfinite(ct[method])), (method, e[-1])
+            assert np.all(ct[method] <= horizon)
+        assert np.all(ct['filter'] <= ct['observer']), (seed, ct)
