@@ -1,6 +1,7 @@
 """Benchmark: offline replay speed (bag seconds per wall second), normals bags and image bags.
 
-Run standalone: ``python bench/bench_replay.py [--duration S] [--image-duration S]``.
+Run standalone: ``python bench/bench_replay.py [--duration S] [--image-duration S]
+[--method observer|filter] [--no-images]``.
 
 * normals bag: three lines, ``lines/normals`` at 30 Hz and ``odom`` at 50 Hz (simulated,
   record.record_sim), replayed through the estimator (goal >= 50x real time). Reported for
@@ -29,6 +30,7 @@ from active_sfm_lines.bags.replay import (estimator_params, NodeCore, replay,  #
 
 GOAL_NORMALS = 50.0
 GOAL_IMAGES = 5.0
+GOAL_FILTER = 30.0
 
 
 def best(f, repeats):
@@ -41,13 +43,13 @@ def best(f, repeats):
     return min(times), float(np.median(times)), out
 
 
-def breakdown(bag):
+def breakdown(bag, params):
     """Seconds spent reading + deserializing, in the node path (core), in the core alone."""
     t0 = time.perf_counter()
     with BagReader(bag) as rd:
         items = list(rd.messages(['odom', 'lines/normals', 'ground_truth/lines']))
     t_read = time.perf_counter() - t0
-    node = NodeCore(estimator_params())
+    node = NodeCore(params)
     t0 = time.perf_counter()
     for topic, _, m in items:
         if topic == 'odom':
@@ -58,7 +60,7 @@ def breakdown(bag):
     conv = [(topic, msgs.stamp_to_sec(m.header.stamp),
              msgs.odom_twist(m) if topic == 'odom' else msgs.cloud_to_normals(m))
             for topic, _, m in items if topic != 'ground_truth/lines']
-    core = NodeCore(estimator_params()).core
+    core = NodeCore(params).core
     t0 = time.perf_counter()
     for topic, t, x in conv:
         if topic == 'odom':
@@ -75,24 +77,29 @@ def main():
     ap.add_argument('--duration', type=float, default=30.0, help='normals bag length (s)')
     ap.add_argument('--image-duration', type=float, default=10.0, help='image bag length (s)')
     ap.add_argument('--repeats', type=int, default=3)
+    ap.add_argument('--method', choices=('observer', 'filter'), default='observer',
+                    help='estimator parameter method (both cores run on every message)')
+    ap.add_argument('--no-images', action='store_true', help='skip the image bag')
     a = ap.parse_args()
+    params = estimator_params('', {'method': a.method})
     tmp = tempfile.mkdtemp(prefix='bench_replay_')
     try:
         bag = os.path.join(tmp, 'normals')
         c = record_sim(bag, duration=a.duration, n_lines=3)
         print(f'normals bag: {a.duration:g} s, {c}')
-        t_loop, m_loop, res = best(lambda: replay_bag(bag), a.repeats)
+        print(f'method {a.method}')
+        t_loop, m_loop, res = best(lambda: replay_bag(bag, params), a.repeats)
         dur = res.bag_duration
         n = 0
 
         def full():
             nonlocal n
             n += 1
-            return replay(bag, os.path.join(tmp, f'out{n}'))
+            return replay(bag, os.path.join(tmp, f'out{n}'), method=a.method)
         t_full, m_full, _ = best(full, a.repeats)
         t_nofig, _, _ = best(lambda: replay(bag, os.path.join(tmp, f'nofig{time.time_ns()}'),
-                                            figures=False), a.repeats)
-        t_read, t_node, t_core = breakdown(bag)
+                                            figures=False, method=a.method), a.repeats)
+        t_read, t_node, t_core = breakdown(bag, params)
         v_loop, v_full = dur / t_loop, dur / t_full
         print(f'  replay loop (read + estimator): {t_loop:.3f} s best, {m_loop:.3f} s median '
               f'-> {v_loop:.1f}x real time')
@@ -100,10 +107,16 @@ def main():
               f'{v_full:.1f}x; without figures {t_nofig:.3f} s -> {dur / t_nofig:.1f}x')
         print(f'  breakdown per bag second: read+deserialize {1e3 * t_read / dur:.1f} ms, '
               f'node path (checks, conversions, core) {1e3 * t_node / dur:.1f} ms, '
-              f'core Estimator alone {1e3 * t_core / dur:.1f} ms '
+              f'core (observer + filter) alone {1e3 * t_core / dur:.1f} ms '
               f'(ceiling {dur / t_core:.0f}x)')
         print(f'  goal >= {GOAL_NORMALS:g}x: {"MET" if v_loop >= GOAL_NORMALS else "NOT MET"} '
               f'(loop), {"MET" if v_full >= GOAL_NORMALS else "NOT MET"} (whole command)')
+        if a.method == 'filter':
+            print(f'  issue 11 goal >= {GOAL_FILTER:g}x with the filter: '
+                  f'{"MET" if v_loop >= GOAL_FILTER else "NOT MET"} (loop), '
+                  f'{"MET" if v_full >= GOAL_FILTER else "NOT MET"} (whole command)')
+        if a.no_images:
+            return
 
         ibag = os.path.join(tmp, 'images')
         t0 = time.perf_counter()

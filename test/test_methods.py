@@ -100,3 +100,14 @@ def test_schema_defaults_are_the_cores():
     for k in ('noise_h', 'noise_twist', 'converged_std'):
         assert getattr(m.filter, k) == d[k], k
     assert not math.isnan(d['noise_h'])
+
+
+@pytest.mark.parametrize('method', ['observer', 'filter'])
+def test_one_core_only_gives_the_same_estimates(run, method):
+    ref = run.feed(MethodEstimator(run.extrinsic, method=method))
+    m = MethodEstimator(run.extrinsic, method=method, both=False)
+    out = run.feed(m)
+    for a, b in zip(out, ref):
+        _same(a, b)
+    other = 'filter' if method == 'observer' else 'observer'
+    assert m.last[other] is None and m.last[method] is not None

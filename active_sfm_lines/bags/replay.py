@@ -89,10 +89,14 @@ def estimator_params(params_files=(), overrides=None):
     return schema.resolve('estimator', _files(params_files), overrides)
 
 
-def make_estimator(params):
-    """Build the core the node builds from the same parameters (see nodes/estimator.py)."""
+def make_estimator(params, both=True):
+    """Build the core the node builds from the same parameters (see nodes/estimator.py).
+
+    ``both`` False: only the core of ``method`` runs (same estimates, half the cost).
+    """
     ext = Extrinsic.from_rpy(list(params['camera_xyz']), list(params['camera_rpy']))
-    return MethodEstimator(ext, **{q.name: params[q.name] for q in schema.ESTIMATOR_CORE})
+    return MethodEstimator(ext, both=both,
+                           **{q.name: params[q.name] for q in schema.ESTIMATOR_CORE})
 
 
 class NodeCore:
@@ -102,10 +106,10 @@ class NodeCore:
     is counted (and the first reasons kept) instead of logged.
     """
 
-    def __init__(self, params):
+    def __init__(self, params, both=True):
         """Build the core from estimator parameters (:func:`estimator_params`)."""
         self.params = dict(params)
-        self.core = make_estimator(params)
+        self.core = make_estimator(params, both)
         self.camera_frame = params['camera_frame']
         self.base_frame = params['base_frame']
         self.dropped = {'odometry': 0, 'normals': 0}
@@ -248,7 +252,7 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
     names.update(topics or {})
     types = {role: t for role, (_, t) in TOPICS.items()}
     res = ReplayResult()
-    node = NodeCore(params)
+    node = NodeCore(params, both=keep)      # the other method only when compared
     res.method = node.core.method
     if keep:
         res.alt = {'observer': [], 'filter': []}

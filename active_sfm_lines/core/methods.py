@@ -45,11 +45,14 @@ class MethodEstimator:
 
     def __init__(self, extrinsic=None, method='observer', noise_h=_FD['noise_h'],
                  noise_twist=_FD['noise_twist'], converged_std=_FD['converged_std'],
-                 buffer_duration=5.0, **estimator_kw):
+                 buffer_duration=5.0, both=True, **estimator_kw):
         """Create both cores; ``estimator_kw`` go to :class:`Estimator` (shared ones to both).
 
         ``noise_h`` (rad), ``noise_twist`` (relative) and ``converged_std`` are the filter's
-        (:class:`LineFilter`, whose defaults they take).
+        (:class:`LineFilter`, whose defaults they take). ``both`` False: only the core of
+        ``method`` is fed (an offline replay that needs neither a switch nor the other's
+        status; its results are the same, the cores being independent); :attr:`last` then
+        holds None for the other, and the observer's result NaN uncertainty.
         """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.observer = Estimator(self.extrinsic, buffer_duration=buffer_duration,
@@ -59,6 +62,7 @@ class MethodEstimator:
                                  converged_std=converged_std, buffer_duration=buffer_duration,
                                  **shared)
         self.method = self._check_method(method)
+        self.both = bool(both)
         self.last = {'observer': None, 'filter': None}
         self.filter_errors = 0          # messages the filter alone refused
 
@@ -109,7 +113,12 @@ class MethodEstimator:
 
     def add_odom(self, t, v_base, w_base):
         """Buffer an odometry twist (base_link) in both cores; ValueError if rejected."""
+        if not self.both and self.method == 'filter':
+            self.filter.add_odom(t, v_base, w_base)
+            return
         self.observer.add_odom(t, v_base, w_base)
+        if not self.both:
+            return
         try:
             self.filter.add_odom(t, v_base, w_base)
         except ValueError:
@@ -122,9 +131,15 @@ class MethodEstimator:
 
         See the module docstring for the keys. ValueError: the message is dropped.
         """
-        ro = self.observer.add_normals(t, ids, h)
+        if not self.both and self.method == 'filter':
+            ro, rf = None, self.filter.add_normals(t, ids, h)
+        else:
+            ro = self.observer.add_normals(t, ids, h)
         try:
-            rf = self.filter.add_normals(t, ids, h)
+            if self.both:
+                rf = self.filter.add_normals(t, ids, h)
+            elif self.method == 'observer':
+                rf = None
         except ValueError:
             self.filter_errors += 1
             self.last = {'observer': ro, 'filter': None}
