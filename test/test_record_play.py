@@ -257,7 +257,10 @@ def test_replay_builds_the_estimator_the_node_builds():
             if q.lo is not None:
                 r = d.floating_point_range[0]
                 assert (r.from_value, r.to_value) == (q.lo, q.hi), d.name
-        a, b = node.core, rp.make_estimator(p)
+        assert node.core.method == rp.make_estimator(p).method
+        for attr in ('noise_h', 'noise_twist', 'converged_std', 'initial_depth', 'max_gap'):
+            assert getattr(node.core.filter, attr) == getattr(rp.make_estimator(p).filter, attr)
+        a, b = node.core.observer, rp.make_estimator(p).observer
         for attr in ('alpha', 'alpha_final', 'alpha_info', 'initial_depth', 'id_timeout',
                      'max_gap', 'odom_hold', 'gain_bucket'):
             assert getattr(a, attr) == getattr(b, attr), attr
