@@ -5,16 +5,20 @@
 # `python -m active_sfm_lines.params --write-config config/`; edit the schema, not this file.
 estimator:
   ros__parameters:
+    # estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule below)
+    # or 'filter' (the per-line EKF of docs/line_filter.md); both run on every message, so a
+    # change at run time takes effect on the next estimate [one of observer, filter]
+    method: observer
     # observer gain alpha of eq. (obs_z) at the start of a line [0.001 .. 1e6]
     # with the schedule below it decays to alpha_final as the line gets excited (exp(-int
     # sigma_1^2 dt / alpha_info)): a fast transient, then a long average of the odometry
     # noise (see docs/nodes.md)
-    alpha: 300.0
+    alpha: 30000.0
     # gain schedule: alpha of a line decays to this value (0 = constant alpha) [0 .. 1e6]
     alpha_final: 5.0
     # gain schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e [1e-6 ..
     # 1e6]
-    alpha_info: 0.3
+    alpha_info: 0.003
     # depth (m) of the initial guess chi_hat of a new line [0.05 .. 100]
     initial_depth: 1.0
     # drop a line id unseen for this long (s, stamp time) [0.01 .. 60]
@@ -24,6 +28,13 @@ estimator:
     max_gap: 0.5
     # hold the newest odometry twist this long (s) past its stamp [0 .. 1]
     odom_hold: 0.05
+    # filter: std (rad) of the measured normals h per tangent axis [1e-7 .. 0.5]
+    noise_h: 0.0005
+    # filter: relative std of each odometry twist component (0 = exact odometry) [0 .. 1]
+    noise_twist: 0.02
+    # filter: a line is reported converged when its largest std (chart coordinates: rad, 1/m)
+    # is at most this [1e-9 .. 10]
+    converged_std: 0.01
     # longest RK4 sub-step (s) [0.0001 .. 0.1, read-only]
     max_substep: 0.034
     # low-pass time constant (s) on odometry twists, 0 = off [0 .. 5, read-only]
