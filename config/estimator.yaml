@@ -13,12 +13,12 @@ estimator:
     # with the schedule below it decays to alpha_final as the line gets excited (exp(-int
     # sigma_1^2 dt / alpha_info)): a fast transient, then a long average of the odometry
     # noise (see docs/nodes.md)
-    alpha: 30000.0
+    alpha: 300.0
     # gain schedule: alpha of a line decays to this value (0 = constant alpha) [0 .. 1e6]
     alpha_final: 5.0
     # gain schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e [1e-6 ..
     # 1e6]
-    alpha_info: 0.003
+    alpha_info: 0.3
     # depth (m) of the initial guess chi_hat of a new line [0.05 .. 100]
     initial_depth: 1.0
     # drop a line id unseen for this long (s, stamp time) [0.01 .. 60]

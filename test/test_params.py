@@ -74,7 +74,7 @@ def test_the_cores_have_the_schema_defaults():
     d = schema.defaults('estimator')
     e = Estimator()
     assert (d['alpha'], d['alpha_final'], d['alpha_info'], d['max_substep']) == (
-        3e4, 5.0, 3e-3, 0.034)     # issue 11's schedule (was 300 -> 5 over 0.3: lost lines)
+        300.0, 5.0, 0.3, 0.034)             # the tuned values of the former YAML file
     assert e.alpha == d['alpha'] and e.alpha_final == d['alpha_final']
     assert e.alpha_info == d['alpha_info'] and e.obs.max_substep == d['max_substep']
     for k in ('initial_depth', 'id_timeout', 'max_gap', 'odom_hold'):
@@ -227,7 +227,7 @@ def test_parse_override_reads_values_as_rcl():
 
 def test_generated_yaml_comments_and_values():
     text = generate.config_yaml('estimator')
-    assert '# observer gain alpha of eq. (obs_z)' in text and 'alpha: 30000.0\n' in text
+    assert '# observer gain alpha of eq. (obs_z)' in text and 'alpha: 300.0\n' in text
     assert '[0.0001 .. 0.1, read-only]' in text
     assert all(len(line) <= generate.WIDTH for line in text.splitlines())
     assert generate._num(1e-6) == '1.0e-06' and yaml.safe_load('x: 1.0e-06')['x'] == 1e-6

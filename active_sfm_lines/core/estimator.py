@@ -189,10 +189,10 @@ class ConvergenceMonitor:
 class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
-    def __init__(self, extrinsic=None, alpha=3e4, max_substep=0.034, hysteresis=0.1,
+    def __init__(self, extrinsic=None, alpha=300.0, max_substep=0.034, hysteresis=0.1,
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
-                 alpha_final=5.0, alpha_info=3e-3, gain_bucket=np.inf, odom_knots=False):
+                 alpha_final=5.0, alpha_info=0.3, gain_bucket=np.inf, odom_knots=False):
         """Create an empty estimator; see the module docstring for the parameters.
 
         The defaults are the estimator node's tuned ones: :mod:`active_sfm_lines.params`
