@@ -7,6 +7,7 @@ ROS-free; imported only by the commands that write figures (matplotlib is slow t
 """
 
 import os
+import tempfile
 
 import matplotlib
 
@@ -20,10 +21,24 @@ from .core.geometry import yaw_matrix  # noqa: E402
 
 
 def _save(fig, path, dpi=110):
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    """Write ``fig`` to ``path`` atomically (a temporary file renamed): never half a PNG."""
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    try:
+        fig.tight_layout()
+        fd, tmp = tempfile.mkstemp(prefix=f'.{os.path.basename(path)}.', suffix='.tmp', dir=d)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                fig.savefig(f, dpi=dpi, format=os.path.splitext(path)[1][1:] or 'png')
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -12,6 +12,7 @@
 
 import json
 import os
+import tempfile
 
 import numpy as np
 
@@ -114,8 +115,23 @@ def format_table(summary):
 
 
 def write_json(path, obj):
-    """Write a --json summary to ``path`` (creating its directory); no-op if path is falsy."""
+    """Write a --json summary to ``path`` (creating its directory); no-op if path is falsy.
+
+    Atomic: written to a temporary file in the same directory, then renamed over ``path``,
+    so an interrupted write leaves the old file (or none), never half a summary.
+    """
     if path:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, 'w') as f:
-            json.dump(obj, f, indent=2)
+        d = os.path.dirname(os.path.abspath(path))
+        os.makedirs(d, exist_ok=True)
+        text = json.dumps(obj, indent=2)
+        fd, tmp = tempfile.mkstemp(prefix=f'.{os.path.basename(path)}.', suffix='.tmp', dir=d)
+        try:
+            with os.fdopen(fd, 'w') as f:
+                f.write(text)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
