@@ -40,7 +40,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'active-sfm-lines = active_sfm_lines.cli:main',
+            'active-sfm-lines = active_sfm_lines.cli:console_main',
             'line_tracker = active_sfm_lines.ros.nodes.line_tracker:main',
             'estimator = active_sfm_lines.ros.nodes.estimator:main',
             'controller = active_sfm_lines.ros.nodes.controller:main',

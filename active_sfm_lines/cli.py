@@ -5,13 +5,31 @@ Every subcommand accepts ``--json PATH`` and writes a summary there.
 
 import argparse
 import os
+import signal
 import sys
 
-import numpy as np
+from . import guards
+from .guards import UsageError
 
-from .core import metrics
-from .core.metrics import write_json
-from .core.simulation import paper_scenario, planar_scenario, SimConfig
+# numpy, the core, rclpy and matplotlib are imported inside the commands: an interrupt
+# while they load is then handled by main() like any other (one line, exit status 130)
+
+#: sim_base's declared ``seed`` range (nodes/sim_base.py); ``demo --seed`` is checked here
+#: before the nodes start (test_faults checks the two agree)
+DEMO_SEED_RANGE = (0, 2 ** 31 - 1)
+#: ``simulate``/``montecarlo --seed``: numpy's SeedSequence takes any non-negative integer
+SIM_SEED_RANGE = (0, 2 ** 63 - 1)
+#: a run whose |nu| exceeds this is halted as diverged (core.simulation.SimConfig.nu_abort)
+NU_ABORT = 10.0
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors raised as one-line UsageErrors (no usage block, no exit)."""
+
+    def error(self, message):
+        exc = UsageError(f'{message} (see {self.prog} --help)')
+        exc.prog = self.prog
+        raise exc
 
 
 def _sim_args(p):
@@ -37,39 +55,97 @@ def _sim_args(p):
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
 
 
+def _check_sim(a, runs=1, copies=1):
+    """Check simulate/montecarlo arguments and the memory the batch would need."""
+    from . import params as schema
+    g = guards
+    g.integer('--seed', a.seed, *SIM_SEED_RANGE)
+    g.number('--duration', a.duration, 0.0, lo_open=True)
+    g.number('--dt', a.dt, 0.0, min(1.0, a.duration), lo_open=True)
+    g.number('--alpha', a.alpha, *schema.ranges(schema.ESTIMATOR_CORE)['alpha'])
+    g.number('--k1', a.k1, 0.0, 1e6, lo_open=True)
+    g.number('--k2', a.k2, 0.0, 1e6, lo_open=True)
+    for s in a.sigma_des:
+        g.number('--sigma-des', s, 0.0, 100.0, lo_open=True)
+    if a.sigma_des[0] > a.sigma_des[1]:
+        raise UsageError(f'--sigma-des must be ascending (S1 <= S2), got {a.sigma_des}')
+    g.number('--nu-max', a.nu_max, 0.0, NU_ABORT, lo_open=True)
+    g.number('--nu0', a.nu0, 0.0, NU_ABORT, lo_open=True)
+    g.number('--noise-h', a.noise_h, 0.0, 1.0)
+    g.number('--noise-twist', a.noise_twist, 0.0, 1.0)
+    g.integer('--runs', runs, 1, sys.maxsize)
+    steps = int(round(a.duration / a.dt)) + 1
+    g.check_memory(copies * sim_memory(steps, runs, a.lines), f'{a.cmd} of {runs} run(s) x '
+                   f'{steps} steps x {a.lines} line(s)',
+                   'use fewer --runs, a shorter --duration or a larger --dt')
+    if a.json:
+        g.writable_file(a.json, '--json')
+
+
+def sim_memory(steps, runs, lines):
+    """Estimated peak bytes of core.simulation.simulate for (steps, runs, lines).
+
+    Per step and run it keeps 20 N + 17 doubles (errors, eigenvalues, velocities,
+    actuation, position, k, true and estimated d, l, h, chi_ab), copied once when the
+    lists become arrays; plus about 2 KiB of array headers per step, the step's working
+    arrays and the interpreter (test_faults checks it against the measured peak).
+    """
+    return (steps * (16 * runs * (20 * lines + 17) + 2048) + 512 * runs * lines
+            + 16 * 2 ** 20)
+
+
 def _config(a):
-    for name in ('duration', 'dt', 'alpha', 'k1', 'k2', 'nu_max', 'nu0'):
-        if not getattr(a, name) > 0:
-            raise ValueError(f'--{name.replace("_", "-")} must be > 0')
+    from .core.simulation import SimConfig
     return SimConfig(duration=a.duration, dt=a.dt, alpha=a.alpha, k1=a.k1, k2=a.k2,
                      sigma_des=tuple(a.sigma_des), variant=a.variant, nu_max=a.nu_max,
                      nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist)
 
 
 def _run(cfg, a, runs=1):
+    from .core.simulation import paper_scenario, planar_scenario
     if a.base == 'planar':
         return planar_scenario(cfg, n_lines=a.lines, seed=a.seed, runs=runs)
     return paper_scenario(cfg, runs=runs, n_lines=a.lines, seed=a.seed)
 
 
+def _write_json(a, obj):
+    from .core.metrics import write_json
+    if a.json:
+        write_json(a.json, obj)
+        a.written.append(a.json)
+
+
+def check_simulate(a):
+    """simulate: arguments, memory, the figure directory and --json."""
+    _check_sim(a, copies=2 if a.compare else 1)
+    guards.writable_dir(a.output, '--output')
+
+
 def cmd_simulate(a):
     """Run one simulation and write the Fig. 3 panels."""
+    import numpy as np
     from . import figures
+    from .core import metrics
+    from .core.simulation import SimConfig
     cfg = _config(a)
     res = _run(cfg, a)
     ct = res.convergence_time()[0]
     err = res.error[-1, 0]
     lines = metrics.lines_summary(range(len(err)), err, ct)
-    os.makedirs(a.output, exist_ok=True)
-    paths = [figures.fig3(res, os.path.join(a.output, 'fig3.png'),
-                          title=f'{a.base}, {a.lines} line(s), law {a.variant}, seed {a.seed}')]
+    res2 = other = None
     if a.compare:
         other = SimConfig(**{**cfg.__dict__,
                              'variant': 'paper' if a.variant == 'bounded' else 'bounded'})
         res2 = _run(other, a)
+    os.makedirs(a.output, exist_ok=True)
+    paths = [figures.fig3(res, os.path.join(a.output, 'fig3.png'),
+                          title=f'{a.base}, {a.lines} line(s), law {a.variant}, seed {a.seed}')]
+    a.written.append(paths[-1])
+    if a.compare:
         paths.append(figures.velocity_comparison(
             {cfg.variant: res, other.variant: res2},
             os.path.join(a.output, 'law_variants.png')))
+        a.written.append(paths[-1])
     for ln in lines:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -82,17 +158,22 @@ def cmd_simulate(a):
         print(f'velocity diverged (|nu| > {cfg.nu_abort} m/s) at t = {res.diverged_at[0]:.2f} s;'
               ' the robot was halted there')
     print('figures: ' + ', '.join(paths))
-    write_json(a.json, {'lines': lines, 'seed': a.seed, 'variant': a.variant,
-                        'base': a.base, 'stopped': res.stopped,
-                        'sigma2_final': res.sigma2[-1, 0].tolist()})
+    _write_json(a, {'lines': lines, 'seed': a.seed, 'variant': a.variant,
+                    'base': a.base, 'stopped': res.stopped,
+                    'sigma2_final': res.sigma2[-1, 0].tolist()})
     return 0
+
+
+def check_montecarlo(a):
+    """montecarlo: arguments, memory of the batch, --json."""
+    _check_sim(a, runs=a.runs)
 
 
 def cmd_montecarlo(a):
     """Seeded random lines in one vectorised batch: summary table of convergence and error."""
+    import numpy as np
+    from .core import metrics
     cfg = _config(a)
-    if a.runs < 1:
-        raise ValueError('--runs must be >= 1')
     res = _run(cfg, a, runs=a.runs)
     ct = res.convergence_time()
     s = metrics.montecarlo_summary(res.error[-1], ct)
@@ -104,44 +185,91 @@ def cmd_montecarlo(a):
         print(f'batch stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
     s['lines'] = [{'id': i, 'error': float(e), 'convergence_time': metrics._none_if_nan(c)}
                   for i, (e, c) in enumerate(zip(res.error[-1].ravel(), ct.ravel()))]
-    write_json(a.json, s)
+    _write_json(a, s)
     return 0
+
+
+def demo_memory(duration, measurements='normals'):
+    """Estimated peak bytes of ``demo`` for ``duration`` s (the in-memory Record grows).
+
+    The Record keeps every ground truth and estimate (normals rate), command, status
+    (control rate) and odometry message, about 1 KiB each at most, plus the nodes,
+    rclpy, Fast DDS and matplotlib (about 512 MiB; image mode a further 256 MiB).
+    """
+    import yaml
+    from .ros.paths import config_file
+
+    def rate(node, key, default):
+        try:
+            with open(config_file(node)) as f:
+                return float(yaml.safe_load(f)[node]['ros__parameters'].get(key, default))
+        except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+            return default
+    meas = rate('sim_base', 'image_rate' if measurements == 'image' else 'normals_rate', 30.0)
+    per_s = 2 * meas + 3 * rate('controller', 'control_rate', 50.0) + \
+        rate('sim_base', 'odom_rate', 50.0)
+    return int(duration * per_s * 1024) + (768 if measurements == 'image' else 512) * 2 ** 20
+
+
+def check_demo(a):
+    """demo: duration, memory, seed (the node's range), output paths."""
+    g = guards
+    g.number('--duration', a.duration, 0.0, lo_open=True)
+    g.integer('--seed', a.seed, *DEMO_SEED_RANGE)
+    g.check_memory(demo_memory(a.duration, a.measurements), f'demo of {a.duration:g} s',
+                   'use a shorter --duration')
+    g.writable_dir(a.output, '--output')
+    if a.json:
+        g.writable_file(a.json, '--json')
+    if a.record:
+        from .bags.cli import check_bag_output
+        check_bag_output(a.record, a.overwrite, '--record')
 
 
 def cmd_demo(a):
     """Run the closed loop over DDS (sim_base, estimator, controller); errors and figures."""
     from .demo import run_demo
-    if not a.duration > 0:
-        raise ValueError('--duration must be > 0')
     s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements,
-                        record=a.record, storage=a.storage, overwrite=a.overwrite)
+                        record=a.record, storage=a.storage, overwrite=a.overwrite,
+                        written=a.written)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
               f"{'not converged' if c is None else f'{c:.3f} s'}")
     print('figures: ' + ', '.join(paths))
-    write_json(a.json, s)
+    _write_json(a, s)
     return 0
 
 
-def main(argv=None):
-    """Parse arguments and dispatch to a subcommand; exit status 2 on bad input."""
-    ap = argparse.ArgumentParser(prog='active-sfm-lines', description=__doc__)
-    sub = ap.add_subparsers(dest='cmd', required=True)
+def _interrupted(a, exc=None):
+    """Print the one line of an interrupted command; return 128 + the signal (130: SIGINT)."""
+    written = getattr(a, 'written', None) or []
+    what = ('wrote ' + ', '.join(map(str, written)) + ', nothing else') if written else \
+        'nothing written'
+    prog = ' '.join(x for x in ('active-sfm-lines', getattr(a, 'cmd', None)) if x)
+    print(f'{prog}: interrupted; {what}', file=sys.stderr)
+    return 128 + guards.signal_of(exc)
+
+
+def build_parser():
+    """Build the ``active-sfm-lines`` argument parser (errors raise one-line UsageErrors)."""
+    ap = _Parser(prog='active-sfm-lines', description=__doc__)
+    sub = ap.add_subparsers(dest='cmd', required=True, metavar='COMMAND')
     p = sub.add_parser('simulate', help="the paper's simulation (Sec. IV-A, Fig. 3)")
     _sim_args(p)
     p.add_argument('--output', default='out/simulate', help='figure directory')
     p.add_argument('--compare', action='store_true',
                    help='also run the other law variant and plot |nu| of both')
-    p.set_defaults(func=cmd_simulate)
+    p.set_defaults(func=cmd_simulate, check=check_simulate)
     p = sub.add_parser('montecarlo', help='N seeded random lines, statistics table')
     _sim_args(p)
     p.add_argument('--runs', type=int, default=200, help='number of random lines (200)')
-    p.set_defaults(func=cmd_montecarlo)
+    p.set_defaults(func=cmd_montecarlo, check=check_montecarlo)
     p = sub.add_parser('demo', help='closed loop over ROS 2 / DDS with the simulated base')
     p.add_argument('--lines', type=int, choices=(1, 2, 3), default=3, help='number of lines')
     p.add_argument('--duration', type=float, default=10.0, help='run time, s (10)')
-    p.add_argument('--seed', type=int, default=0, help='sim_base random seed (0)')
+    p.add_argument('--seed', type=int, default=0,
+                   help=f'sim_base random seed, {DEMO_SEED_RANGE[0]}..{DEMO_SEED_RANGE[1]} (0)')
     p.add_argument('--output', default='out/demo', help='figure directory')
     p.add_argument('--measurements', choices=('normals', 'image'), default='normals',
                    help="'normals' (default): sim_base publishes the normals; 'image': "
@@ -153,16 +281,59 @@ def main(argv=None):
                    help='bag storage for --record (mcap)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
-    p.set_defaults(func=cmd_demo)
+    p.set_defaults(func=cmd_demo, check=check_demo)
     from .bags import cli as bag_cli
     bag_cli.register(sub)
-    a = ap.parse_args(argv)
+    return ap
+
+
+def _one_line(exc):
+    return ' '.join(str(exc).split()) or type(exc).__name__
+
+
+def main(argv=None):
+    """Parse, check (before any work), run a subcommand; return the exit status.
+
+    Bad arguments, unusable paths and input errors: one line on stderr, status 2. Ctrl-C:
+    one line saying what was (not) written, status 130 (``record``/``play`` stop on it
+    normally and say what they wrote).
+    """
+    a = argparse.Namespace(cmd=None, written=[])
     try:
+        a = build_parser().parse_args(argv)
+        a.written = []
+        a.check(a)
         return a.func(a)
-    except ValueError as exc:
-        print(f'active-sfm-lines {a.cmd}: error: {exc}', file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        return _interrupted(a, exc)
+    except Exception as exc:
+        if guards.interrupt_in(exc) is not None:     # Ctrl-C wrapped by C++ (pybind11)
+            return _interrupted(a, exc)
+        if not isinstance(exc, (ValueError, OSError)):
+            raise
+        prog = getattr(exc, 'prog', None) or ' '.join(
+            x for x in ('active-sfm-lines', a.cmd) if x)
+        print(f'{prog}: error: {_one_line(exc)}', file=sys.stderr)
         return 2
 
 
+def console_main():
+    """Entry point of the ``active-sfm-lines`` script: :func:`main` as a process.
+
+    SIGINT raises KeyboardInterrupt (handled by main), a second one soon after is ignored
+    (:func:`guards.console_sigint`), and none can interrupt the interpreter's shutdown.
+    The handler is installed first thing: a Ctrl-C while the interpreter itself starts
+    (before this runs) is Python's.
+    """
+    signal.signal(signal.SIGINT, guards.console_sigint)
+    try:
+        rc = main()
+    except KeyboardInterrupt:
+        print('active-sfm-lines: interrupted', file=sys.stderr)
+        rc = 130
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return rc
+
+
 if __name__ == '__main__':
-    sys.exit(main())
+    sys.exit(console_main())

@@ -7,6 +7,7 @@ ground_truth/lines with the definitions of :mod:`.metrics`.
 """
 
 import os
+import time
 
 import numpy as np
 
@@ -14,14 +15,16 @@ from .core import metrics
 
 
 def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals',
-             record=None, storage='mcap', overwrite=False):
+             record=None, storage='mcap', overwrite=False, written=None):
     """Run the loop, write the figures; return (summary dict, figure paths).
 
     ``measurements``: 'normals' (sim_base publishes them) or 'image' (sim_base renders
     images, the line_tracker node tracks them). ``record``: also write the run into a
     rosbag2 bag at this path (``storage`` 'mcap' or 'sqlite3'; an existing bag is refused
-    before the run unless ``overwrite``), see :func:`.record.record_demo`.
+    before the run unless ``overwrite``), see :func:`.record.record_demo`. ``written``: a
+    list the paths are appended to as they are finished (what an interrupt leaves).
     """
+    written = [] if written is None else written
     sim = {'n_lines': int(n_lines), 'seed': int(seed)}
     bag = None
     if record:
@@ -30,6 +33,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
                                   topics=demo_topics(measurements), sim=sim,
                                   measurements=measurements)
         bag = {'path': os.path.abspath(record), 'storage': storage, 'messages': counts}
+        written.append(bag['path'])
     else:
         from .ros.loop import run_loop
         rec = run_loop(duration, sim=sim, measurements=measurements)
@@ -40,7 +44,17 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     final = [errs[i][1][-1] for i in ids]
     conv = [float(metrics.convergence_time(errs[i][0], errs[i][1])) for i in ids]
     from .figures import demo_figures
-    paths = demo_figures(rec, errs, output)
+    t_fig = time.time_ns()
+    try:
+        paths = demo_figures(rec, errs, output)
+    except BaseException:
+        # figures are written one by one, each atomically: name the finished ones
+        for f in ('errors', 'velocities', 'eigenvalues', 'lines3d'):
+            p = os.path.join(output, f'{f}.png')
+            if os.path.exists(p) and os.stat(p).st_mtime_ns >= t_fig - 10 ** 7:
+                written.append(p)
+        raise
+    written.extend(paths)
     cmd = np.array(rec.cmd) if rec.cmd else np.zeros((0, 4))
     summary = {'lines': metrics.lines_summary(ids, final, conv), 'seed': int(seed),
                'n_lines': int(n_lines), 'duration': float(duration),

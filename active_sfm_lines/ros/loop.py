@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import PointCloud2
 
 from .nodes.common import OUT_QOS, SENSOR_QOS
@@ -31,6 +32,7 @@ from .nodes.line_tracker import LineTrackerNode
 from .nodes.sim_base import SimBaseNode
 from . import msgs
 from ..core import metrics
+from ..guards import DeferredSignals
 from .paths import config_file
 
 
@@ -129,7 +131,9 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
     if use_config:
         for n in ('sim_base', 'estimator', 'controller') + (('line_tracker',) if image else ()):
             args += ['--params-file', config_file(n)]
-    rclpy.init(args=args, context=ctx)
+    # no rclpy signal handlers: they would shut the context down on Ctrl-C and leave the
+    # loop spinning on a dead context; Ctrl-C is checked between two spins instead
+    rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     executor = SingleThreadedExecutor(context=ctx)
     try:
@@ -148,10 +152,12 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
         for n in nodes:
             executor.add_node(n)
         t_start = time.monotonic()
-        while time.monotonic() - t_start < duration:
-            executor.spin_once(timeout_sec=0.01)
-            if on_spin is not None:
-                on_spin(time.monotonic() - t_start, nodes)
+        with DeferredSignals() as sig:   # KeyboardInterrupt between spins, not in a callback
+            while time.monotonic() - t_start < duration:
+                executor.spin_once(timeout_sec=0.01)
+                sig.check()
+                if on_spin is not None:
+                    on_spin(time.monotonic() - t_start, nodes)
         nodes[3].on_shutdown()
         return rec.rec
     finally:
