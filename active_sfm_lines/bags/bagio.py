@@ -36,20 +36,25 @@ import os
 from pathlib import Path
 import shutil
 import tempfile
+import time
 
+from ..guards import interrupt_in
 from ..ros import msgtypes
 
 __all__ = [
     'BagError', 'BagTopicError', 'BagExistsError',
     'BagWriter', 'BagReader',
-    'STORAGES', 'METADATA_VERSION',
-    'message_class',
+    'STORAGES', 'METADATA_VERSION', 'FLUSH_PERIOD',
+    'message_class', 'partial_hint',
 ]
 
 #: Storage plugins accepted by :class:`BagWriter`.
 STORAGES = ('mcap', 'sqlite3')
 #: rosbag2 metadata version written (the one ROS 2 Jazzy's rosbag2 writes).
 METADATA_VERSION = 9
+#: Recorders write what they received to the file at least this often (s): see
+#: :meth:`BagWriter.flush`.
+FLUSH_PERIOD = 0.5
 
 
 _TYPESTORE = None
@@ -100,11 +105,16 @@ def _one_line(exc):
 
 
 def _qos_list(qos):
-    """Convert rclpy QoSProfile(s) (default: reliable, volatile, keep last 10) for rosbags."""
-    from rclpy.qos import QoSProfile
+    """Convert rclpy QoSProfile(s) (default: reliable, volatile, keep last 10) for rosbags.
+
+    A list of rosbags ``Qos`` (as read from a bag) is taken as it is.
+    """
     from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                     QosReliability, QosTime)
 
+    if isinstance(qos, (list, tuple)) and qos and all(isinstance(p, Qos) for p in qos):
+        return list(qos)
+    from rclpy.qos import QoSProfile
     if qos is None:
         qos = QoSProfile(depth=10)
     profiles = [qos] if isinstance(qos, QoSProfile) else list(qos)
@@ -138,11 +148,25 @@ class BagWriter:
     :param overwrite: replace an existing bag (or empty directory) at ``path``. A non-empty
         directory that is not a bag (no ``metadata.yaml``) is never deleted.
     :param custom_data: optional ``{str: str}`` stored in the metadata ``custom_data``.
+    :param flush_period: seconds, or None. Crash safety for recorders: no message stays
+        only in memory longer than this (plus the time to the next :meth:`write` or
+        :meth:`flush_due`); see :meth:`flush`. None: rosbags' own buffering (MCAP chunks of
+        1 MiB, one sqlite3 transaction), fastest for bags written in one go.
     :raises BagExistsError: ``path`` exists and ``overwrite`` is false, or it is not safe
         to replace.
+
+    A writer killed before :meth:`close` (SIGKILL, power loss) leaves its temporary
+    directory ``.<name>.<random>.partial`` next to ``path``: what was flushed can be
+    recovered with ``active-sfm-lines bag repair`` (:mod:`.repair`).
     """
 
-    def __init__(self, path, storage='mcap', overwrite=False, custom_data=None):
+    def __init__(self, path, storage='mcap', overwrite=False, custom_data=None,
+                 flush_period=None):
+        if flush_period is not None and not flush_period > 0:
+            raise ValueError(f'flush_period must be > 0 or None, got {flush_period!r}')
+        self.flush_period = flush_period
+        self._pending_since = None
+        self.flushes = 0
         if storage not in STORAGES:
             raise ValueError(f'unknown storage {storage!r}: expected one of {STORAGES}')
         self.path = Path(os.path.abspath(os.fspath(path)))
@@ -196,11 +220,34 @@ class BagWriter:
             for key, value in self.custom_data.items():
                 writer.set_custom_data(key, value)
             writer.open()
+            if self.flush_period is not None:
+                _flusher(writer.storage)       # fails here if rosbags changed its writers
         except BaseException:
             self._remove_tmp()
             raise
         self._writer = writer
         return self
+
+    def flush(self):
+        """Put every message written so far into the file (and to the OS, not fsync).
+
+        MCAP: the pending chunk is closed (a complete chunk record with its message
+        indexes, as rosbags writes one every 1 MiB) and the file buffer flushed; sqlite3:
+        the transaction is committed. A process killed after this loses none of these
+        messages; ``bag repair`` reads them back.
+        """
+        if self._writer is None:
+            raise RuntimeError('BagWriter is not open')
+        _flusher(self._writer.storage)()
+        self._pending_since = None
+        self.flushes += 1
+
+    def flush_due(self):
+        """:meth:`flush` if a message has waited ``flush_period`` or longer (for timers)."""
+        if (self._writer is not None and self.flush_period is not None
+                and self._pending_since is not None
+                and time.monotonic() - self._pending_since >= self.flush_period):
+            self.flush()
 
     def close(self):
         """Finish the bag and move it to ``path``; on failure nothing is left behind."""
@@ -319,11 +366,72 @@ class BagWriter:
             data = serialize_message(msg)
         self._writer.write(self._conns[name], stamp_ns, data)
         self.message_count += 1
+        if self.flush_period is not None:
+            if self._pending_since is None:
+                self._pending_since = time.monotonic()
+            else:
+                self.flush_due()
+
+
+def _flusher(storage):
+    """Return a function writing ``storage``'s buffered messages to its file.
+
+    Uses the rosbags storage writers' own API: ``McapWriter.close_chunk`` (what rosbags
+    calls when a chunk reaches 1 MiB) and its file object, ``Sqlite3Writer.conn``.
+    """
+    if hasattr(storage, 'close_chunk') and hasattr(storage, 'chunk') and \
+            hasattr(storage, 'bio'):
+        def flush_mcap():
+            if storage.chunk.msgs:          # a chunk with messages (not only schemas)
+                storage.close_chunk()
+            storage.bio.flush()
+        return flush_mcap
+    if hasattr(storage, 'conn'):
+        return storage.conn.commit
+    raise RuntimeError(f'cannot flush a {type(storage).__name__} (rosbags version '
+                       'without McapWriter.close_chunk / Sqlite3Writer.conn)')
 
 
 # --------------------------------------------------------------------------------------------
 # Reader
 # --------------------------------------------------------------------------------------------
+
+def _partial_root(path):
+    """Return the ``.<name>.<random>.partial`` directory ``path`` is (in), or None."""
+    p = Path(os.path.abspath(os.fspath(path)))
+    for q in (p, *p.parents):
+        if q.name.startswith('.') and q.name.endswith('.partial'):
+            return q
+    return None
+
+
+def _mcap_file(path):
+    """Tell whether ``path`` is an .mcap file or a directory holding one."""
+    p = Path(path)
+    return (p.suffix == '.mcap' and p.is_file()) or (p.is_dir() and any(p.glob('*.mcap')))
+
+
+def partial_hint(path):
+    """If ``path`` is (in, or next to) an unfinished recording, say to run ``bag repair``.
+
+    A recorder writes into a hidden ``.<name>.<random>.partial`` directory renamed to
+    ``<name>`` when it closes the bag; one that was killed leaves it behind.
+    """
+    p = Path(os.path.abspath(os.fspath(path)))
+    root = _partial_root(p)
+    if root is not None:
+        if (p.is_dir() and (p / 'metadata.yaml').is_file()) or \
+                (p.is_file() and (p.parent / 'metadata.yaml').is_file()):
+            return None       # a finished bag inside a replay's temporary output
+        return (f'{root} is an unfinished recording (its recorder died, or is still running): run '
+                f'`active-sfm-lines bag repair {root}` to recover it')
+    if not p.exists() and p.parent.is_dir():
+        crashed = sorted(p.parent.glob(f'.{p.name}.*.partial'))
+        if crashed:
+            return (f'an unfinished recording of it is next to it: run `active-sfm-lines '
+                    f'bag repair {crashed[-1]}`')
+    return None
+
 
 class _Topic:
     __slots__ = ('bag_name', 'name', 'msgtype', 'count', 'connections')
@@ -365,15 +473,23 @@ class BagReader:
         from rosbags.rosbag2 import Reader
 
         path = self.path
+        hint = partial_hint(path)
         if not path.exists():
-            raise self._fail('no such file or directory')
+            raise self._fail('no such file or directory' + (f'; {hint}' if hint else ''))
+        if hint:
+            raise self._fail(hint)
         if path.is_dir() and not (path / 'metadata.yaml').is_file():
             raise self._fail('not a rosbag2 bag (no metadata.yaml)')
         try:
             reader = Reader(path)
             reader.open()
         except Exception as exc:
-            raise self._fail(f'truncated or corrupt ({_one_line(exc)})') from exc
+            ki = interrupt_in(exc)
+            if ki is not None:
+                raise ki
+            repair = (f'; if it is a recording that was cut short, `active-sfm-lines bag '
+                      f'repair {path}` recovers what it can' if _mcap_file(path) else '')
+            raise self._fail(f'truncated or corrupt ({_one_line(exc)}){repair}') from exc
         self._reader = reader
         try:
             self._index()
@@ -539,6 +655,9 @@ class BagReader:
             except StopIteration:
                 return
             except Exception as exc:
+                ki = interrupt_in(exc)
+                if ki is not None:
+                    raise ki
                 raise self._fail(f'truncated or corrupt ({_one_line(exc)})') from exc
             if raw:
                 yield out_name[conn.topic], stamp, data
@@ -546,6 +665,12 @@ class BagReader:
             try:
                 msg = deserialize_message(data, classes[conn.msgtype])
             except Exception as exc:
+                # Ctrl-C while the C++ deserializer ran the message's Python constructor
+                # comes back as "TypeError: Unable to convert function return value", the
+                # KeyboardInterrupt as its cause: an interrupt, not a corrupt bag
+                ki = interrupt_in(exc)
+                if ki is not None:
+                    raise ki
                 raise self._fail(
                     f'corrupt {conn.msgtype} message on {conn.topic} at {stamp} ns '
                     f'({_one_line(exc)})') from exc

@@ -11,17 +11,17 @@
   benchmarks of the replay.
 """
 
-import signal
 import time
 
 import numpy as np
 
+from ..guards import DeferredSignals
 from ..ros import msgs
 from ..ros.nodes.recorder import BagRecorder
-from .bagio import BagWriter
+from .bagio import BagWriter, FLUSH_PERIOD
 
-__all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS', 'demo_topics',
-           'DEFAULT_TOPICS', 'parse_topics']
+__all__ = ['BagRecorder', 'Recorded', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS',
+           'demo_topics', 'DEFAULT_TOPICS', 'parse_topics']
 
 #: Topics of the closed-loop demo and their types (the interface of docs/nodes.md).
 #: ``lines/normals`` is subscribed before ``odom``, as the estimator node does: in the demo's
@@ -63,16 +63,25 @@ def parse_topics(items):
     return out
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt(f'signal {signum}')
+class Recorded(dict):
+    """``{topic: message count}`` of a recording; :attr:`signum`: the signal that stopped it.
+
+    ``signum`` is None when the recording ended by itself (duration, message count).
+    """
+
+    signum = None
 
 
 def record(path, topics=None, storage='mcap', duration=None, overwrite=False, args=None,
-           max_messages=None, on_ready=None):
+           max_messages=None, on_ready=None, flush_period=FLUSH_PERIOD):
     """Record ``topics`` (default :data:`DEFAULT_TOPICS`) until ``duration`` s or SIGINT/TERM.
 
-    Stopping with Ctrl-C (or SIGTERM) finishes the bag normally, like ``ros2 bag record``; an
-    error while recording discards it. Returns ``{topic: message count}``.
+    Stopping with Ctrl-C (or SIGTERM) finishes the bag normally, like ``ros2 bag record``
+    (a second signal does not cut the finishing short); a signal before the recording
+    started, or an error while recording, discards it. Every message is in the file at
+    most ``flush_period`` s (+0.1 s) after it arrived (:meth:`BagWriter.flush`), so a
+    recorder killed outright loses only about that much: ``active-sfm-lines bag repair``
+    recovers the rest. Returns a :class:`Recorded` ``{topic: message count}``.
     :param args: ROS arguments for rclpy.init (e.g. ``['--ros-args', '-r', '__ns:=/robot']``).
     """
     import rclpy
@@ -81,32 +90,35 @@ def record(path, topics=None, storage='mcap', duration=None, overwrite=False, ar
 
     topics = DEFAULT_TOPICS if topics is None else topics
     ctx = rclpy.Context()
-    rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
-    executor = SingleThreadedExecutor(context=ctx)
-    try:
-        with BagWriter(path, storage=storage, overwrite=overwrite) as w:
-            node = BagRecorder(w, topics, context=ctx)
-            executor.add_node(node)
-            if on_ready is not None:
-                on_ready(node)
-            t0 = time.monotonic()
-            try:
-                while ctx.ok() and (duration is None or time.monotonic() - t0 < duration):
+    executor = None
+    # signals only set a flag, checked between two spins: never raised inside a callback
+    # writing a message (which could leave a chunk inconsistent) or inside close()
+    with DeferredSignals() as sig:
+        rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            executor = SingleThreadedExecutor(context=ctx)
+            with BagWriter(path, storage=storage, overwrite=overwrite,
+                           flush_period=flush_period) as w:
+                node = BagRecorder(w, topics, context=ctx)
+                executor.add_node(node)
+                if on_ready is not None:
+                    on_ready(node)
+                sig.check()             # stopped before recording started: nothing kept
+                t0 = time.monotonic()
+                while ctx.ok() and sig.signum is None and (
+                        duration is None or time.monotonic() - t0 < duration):
                     executor.spin_once(timeout_sec=0.05)
                     if max_messages is not None and sum(node.counts.values()) >= max_messages:
                         break
-            except KeyboardInterrupt:
-                pass   # a normal stop: the bag is finished below
-            counts = dict(node.counts)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+                counts = Recorded(node.counts)
+                counts.signum = sig.signum
+        finally:
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
     return counts
 
 
@@ -123,7 +135,7 @@ def record_demo(path, duration=10.0, storage='mcap', overwrite=False, topics=Non
         holder['node'] = BagRecorder(w, topics or DEMO_TOPICS, context=ctx)
         return holder['node']
     extra = tuple(loop_kw.pop('extra_nodes', ()))
-    with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+    with BagWriter(path, storage=storage, overwrite=overwrite, flush_period=FLUSH_PERIOD) as w:
         rec = run_loop(duration, extra_nodes=(make,) + extra, **loop_kw)
         counts = dict(holder['node'].counts)
     return rec, counts

@@ -4,6 +4,7 @@ Used by ``active-sfm-lines record`` and ``demo --record`` (:mod:`active_sfm_line
 which own the bag; this node only subscribes and forwards ``(topic, log time, bytes)``.
 """
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -31,6 +32,9 @@ class BagRecorder(Node):
         reliable publishers), False (best effort, matches any), None (as the publishers
         already in the graph, best effort if none).
     Log times are the node clock at reception (use_sim_time makes them bag/sim time).
+
+    A writer with a ``flush_period`` (crash-safe recording) is flushed by a steady-clock
+    timer too, so messages do not wait in memory when the topics fall silent.
     """
 
     def __init__(self, writer, topics, node_name='bag_recorder', depth=100, reliable=True,
@@ -55,6 +59,11 @@ class BagRecorder(Node):
         if self.pending:
             self._discover()
             self.create_timer(0.2, self._discover)
+        period = getattr(writer, 'flush_period', None)
+        if period is not None:
+            # steady clock: with use_sim_time and no /clock a ROS-time timer never fires
+            self.create_timer(min(0.1, period / 2), writer.flush_due,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _discover(self):
         if not self.pending:
