@@ -6,17 +6,52 @@ Wired into cli.py with::
     bag_cli.register(sub)
 
 Each subcommand accepts ``--json PATH``. Errors in the input (missing topic, unreadable
-bag, existing output, bad option) are printed as one line and exit with status 2 (cli.main
-turns the ValueError into that); Ctrl-C ends ``replay`` with status 130 and no output left
-behind, and ends ``record``/``play`` normally (the bag is finished).
+bag, existing output, bad option, unwritable output path) are printed as one line and exit
+with status 2 (cli.main turns the ValueError into that), the arguments and output paths
+checked before any work starts (the ``check_*`` functions). Ctrl-C ends ``replay`` with
+status 130 and no output left behind; it ends ``record`` and ``play`` as their normal stop
+(the bag is finished, the --json summary written), with one line saying so and status
+128 + the signal (130 for SIGINT). ``bag repair`` recovers a recording whose recorder was
+killed (:mod:`.repair`).
 """
 
 import os
 import sys
 
-from ..core.metrics import write_json
+from .. import guards
+from ..guards import UsageError
 
-__all__ = ['register', 'cmd_replay', 'cmd_play', 'cmd_record']
+__all__ = ['register', 'cmd_replay', 'cmd_play', 'cmd_record', 'cmd_repair',
+           'check_bag_output']
+
+
+def _write_json(a, obj):
+    from ..core.metrics import write_json
+    if a.json:
+        write_json(a.json, obj)
+        a.written.append(a.json)
+
+
+def _check_json(a):
+    if a.json:
+        guards.writable_file(a.json, '--json')
+
+
+def check_bag_output(path, overwrite, what):
+    """Check a bag can be written at ``path``: no bag there (unless overwrite), writable."""
+    from .bagio import BagWriter
+    BagWriter(path, overwrite=overwrite)       # BagExistsError now, not after the work
+    guards.writable_dir(os.path.dirname(os.path.abspath(path)), what)
+
+
+def _check_bag_input(path):
+    """Check the input bag exists; send a crashed recording to ``bag repair``."""
+    from .bagio import BagError, partial_hint
+    hint = partial_hint(path)
+    if hint or not os.path.exists(path):
+        raise BagError(f'cannot read bag {path}: '
+                       + ('no such file or directory' + (f'; {hint}' if hint else '')
+                          if not os.path.exists(path) else hint))
 
 
 def _remaps(items):
@@ -29,12 +64,31 @@ def _remaps(items):
     return out
 
 
+def _replay_output(a):
+    return a.output or os.path.join('out', 'replay', os.path.basename(
+        os.path.normpath(a.bag)) or 'bag')
+
+
+def check_replay(a):
+    """replay: the bag, the output directory, --json, the tracker's line count."""
+    from .. import params as schema
+    _check_bag_input(a.bag)
+    if a.tracker_lines is not None:
+        guards.integer('--tracker-lines', a.tracker_lines,
+                       *map(int, schema.ranges(schema.TRACKER)['n_lines']))
+    out = _replay_output(a)
+    from .outputs import check_output
+    from pathlib import Path
+    check_output(Path(os.path.abspath(out)), a.overwrite)
+    guards.writable_dir(os.path.dirname(os.path.abspath(out)), '--output')
+    _check_json(a)
+
+
 def cmd_replay(a):
     """Offline replay of a bag through the estimator (no DDS)."""
     from .replay import replay
     progress = sys.stderr.isatty() if a.progress is None else a.progress
-    out = a.output or os.path.join('out', 'replay', os.path.basename(
-        os.path.normpath(a.bag)) or 'bag')
+    out = _replay_output(a)
     topics = {}
     for role in ('odom', 'normals', 'image', 'camera_info', 'truth'):
         v = getattr(a, f'{role}_topic')
@@ -48,7 +102,8 @@ def cmd_replay(a):
                    figures=not a.no_figures,
                    storage=a.storage, progress=progress)
     except KeyboardInterrupt:
-        print('\nactive-sfm-lines replay: interrupted; no output written', file=sys.stderr)
+        print(('\n' if progress else '') + 'active-sfm-lines replay: interrupted; no output '
+              'written', file=sys.stderr)
         return 130
     print(s.pop('table'))
     for ln in s['lines']:
@@ -61,38 +116,92 @@ def cmd_replay(a):
         print(f'dropped: {dropped} ({s["drop_reasons"]})', file=sys.stderr)
     print(f"replayed {s['bag_duration']:.2f} s of bag in {s['replay_wall_time']:.2f} s "
           f"({s['speed']:.0f}x real time); output: {s['output']}")
-    write_json(a.json, s)
+    a.written.append(s['output'])
+    _write_json(a, s)
     return 0
+
+
+#: ``play --clock-rate`` upper bound (Hz): each /clock message costs tens of microseconds
+MAX_CLOCK_RATE = 1000.0
+
+
+def check_play(a):
+    """play: rate, clock rate, delay, topics, the bag, --json."""
+    if a.topics and a.exclude:
+        raise UsageError('--topics and --exclude are exclusive')
+    guards.number('--rate', a.rate, 1e-3, 1e3)
+    guards.number('--clock-rate', a.clock_rate, 0.0, MAX_CLOCK_RATE, lo_open=True)
+    guards.number('--delay', a.delay, 0.0, 3600.0)
+    _remaps(a.remap)
+    _check_bag_input(a.bag)
+    _check_json(a)
 
 
 def cmd_play(a):
     """Publish a bag into the ROS graph with its timing and /clock."""
     from .play import play
-    if a.topics and a.exclude:
-        raise ValueError('--topics and --exclude are exclusive')
     counts, wall, interrupted = play(
         a.bag, topics=a.topics or None, exclude=a.exclude or (), remap=_remaps(a.remap),
         rate=a.rate, clock=not a.no_clock, clock_rate=a.clock_rate, delay=a.delay)
-    print(f"published {sum(counts.values())} messages in {wall:.2f} s"
-          f"{' (interrupted)' if interrupted else ''}: "
-          + ', '.join(f'{k} {v}' for k, v in counts.items()))
-    write_json(a.json, {'bag': os.path.abspath(a.bag), 'messages': counts, 'wall_time': wall,
-                        'rate': a.rate, 'interrupted': interrupted})
+    text = (f"published {sum(counts.values())} messages in {wall:.2f} s: "
+            + ', '.join(f'{k} {v}' for k, v in counts.items()))
+    _write_json(a, {'bag': os.path.abspath(a.bag), 'messages': counts, 'wall_time': wall,
+                    'rate': a.rate, 'interrupted': bool(interrupted)})
+    if interrupted:
+        print(f'active-sfm-lines play: interrupted; {text}'
+              + (f'; summary {a.json}' if a.json else ''), file=sys.stderr)
+        return 128 + interrupted
+    print(text)
     return 0
+
+
+def check_record(a):
+    """record: duration, topics, the output bag, --json."""
+    from ..ros.msgtypes import check_msgtype
+    from .record import parse_topics
+    if a.duration is not None:
+        guards.number('--duration', a.duration, 0.0, lo_open=True)
+    for t in parse_topics(a.topics).values():
+        if t:
+            check_msgtype(t)
+    check_bag_output(a.output, a.overwrite, '--output')
+    _check_json(a)
 
 
 def cmd_record(a):
     """Record topics of the ROS graph into a bag."""
     from .record import DEFAULT_TOPICS, parse_topics, record
-    if a.duration is not None and not a.duration > 0:
-        raise ValueError('--duration must be > 0')
     topics = parse_topics(a.topics) if a.topics else {t: None for t in DEFAULT_TOPICS}
     counts = record(a.output, topics, storage=a.storage, duration=a.duration,
                     overwrite=a.overwrite)
-    print(f'recorded {sum(counts.values())} messages into {a.output}: '
-          + ', '.join(f'{k} {v}' for k, v in counts.items()))
-    write_json(a.json, {'bag': os.path.abspath(a.output), 'storage': a.storage,
-                        'messages': counts})
+    a.written.append(os.path.abspath(a.output))
+    text = (f'recorded {sum(counts.values())} messages into {a.output}: '
+            + ', '.join(f'{k} {v}' for k, v in counts.items()))
+    _write_json(a, {'bag': os.path.abspath(a.output), 'storage': a.storage,
+                    'messages': dict(counts), 'signal': counts.signum})
+    if counts.signum is not None:
+        print(f'active-sfm-lines record: interrupted; {text} (bag complete)'
+              + (f'; summary {a.json}' if a.json else ''), file=sys.stderr)
+        return 128 + counts.signum
+    print(text)
+    return 0
+
+
+def check_repair(a):
+    """Check ``bag repair``: the recording, the output bag, --json."""
+    from .repair import find_recording
+    _, _, out = find_recording(a.path)
+    check_bag_output(a.output or out, a.overwrite, '--output')
+    _check_json(a)
+
+
+def cmd_repair(a):
+    """Recover a recording whose recorder was killed into a readable bag."""
+    from .repair import format_report, repair
+    rep = repair(a.path, a.output, overwrite=a.overwrite)
+    a.written.append(rep['output'])
+    print(format_report(rep))
+    _write_json(a, rep)
     return 0
 
 
@@ -127,7 +236,7 @@ def register(sub):
                    help='progress bar on stderr (default: when stderr is a terminal)')
     g.add_argument('--no-progress', dest='progress', action='store_false')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
-    p.set_defaults(func=cmd_replay)
+    p.set_defaults(func=cmd_replay, check=check_replay)
 
     p = sub.add_parser('play', help='publish a bag into the ROS graph (timing, /clock)')
     p.add_argument('bag', help='rosbag2 bag')
@@ -141,7 +250,7 @@ def register(sub):
     p.add_argument('--delay', type=float, default=0.5,
                    help='wait this long (s) after creating the publishers (0.5)')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
-    p.set_defaults(func=cmd_play)
+    p.set_defaults(func=cmd_play, check=check_play)
 
     p = sub.add_parser('record', help='record topics into a bag (MCAP or sqlite3)')
     p.add_argument('topics', nargs='*', metavar='TOPIC[:TYPE]',
@@ -153,4 +262,20 @@ def register(sub):
     p.add_argument('--duration', type=float, help='stop after this many seconds (Ctrl-C)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing bag')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
-    p.set_defaults(func=cmd_record)
+    p.set_defaults(func=cmd_record, check=check_record)
+
+    p = sub.add_parser('bag', help='bag tools: repair a recording whose recorder was killed')
+    bag_sub = p.add_subparsers(dest='bag_cmd', required=True, metavar='TOOL')
+    p = bag_sub.add_parser(
+        'repair', help='recover a crashed recording (.partial directory) into a bag',
+        description='Turn a recording whose recorder was killed (the hidden '
+                    '.<name>.<random>.partial directory it leaves, or the .mcap/.db3 file in '
+                    'it) into a readable rosbag2 bag next to it, and report what was '
+                    'recovered and what was lost.')
+    p.add_argument('path', help='the .partial directory, the bag directory in it, or the '
+                                '.mcap / .db3 file')
+    p.add_argument('--output', '-o', help='repaired bag (default: the name the recording '
+                                          'was to have, next to the .partial directory)')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing bag')
+    p.add_argument('--json', metavar='PATH', help='write the report as JSON here')
+    p.set_defaults(func=cmd_repair, check=check_repair, cmd='bag repair')

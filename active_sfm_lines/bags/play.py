@@ -21,33 +21,38 @@ from .bagio import BagReader
 __all__ = ['play']
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt(f'signal {signum}')
-
-
 def play(bag, args=None, **kw):
     """Play ``bag`` in its own rclpy context until done or SIGINT/SIGTERM; return the counts.
 
     ``remap`` (``{bag topic: name}``) goes to the bag reader, the other ``kw`` to
     :class:`~active_sfm_lines.ros.nodes.player.BagPlayer`. Returns ``(counts, wall seconds,
-    interrupted)``.
+    interrupted)``, ``interrupted`` the number of the signal that stopped the playing (0 if
+    none). A signal before the playing started raises KeyboardInterrupt.
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     ctx = rclpy.Context()
     rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    fired = []
+
+    def interrupt(signum, frame):
+        # the first signal stops the playing; later ones must not cut the cleanup short
+        if not fired:
+            fired.append(signum)
+            raise KeyboardInterrupt(signum)
+    old = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     player = None
     reader = None
-    interrupted = False
+    interrupted = 0
     t0 = time.perf_counter()
     try:
         reader = BagReader(bag, remap=kw.pop('remap', None))
         player = BagPlayer(reader, context=ctx, **kw)
         try:
             counts = player.run()
-        except KeyboardInterrupt:
-            interrupted = True
+        except KeyboardInterrupt as exc:
+            interrupted = exc.args[0] if exc.args and isinstance(exc.args[0], int) \
+                else signal.SIGINT
             counts = dict(player.counts)
     finally:
         for s, h in old.items():
