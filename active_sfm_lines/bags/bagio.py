@@ -221,7 +221,8 @@ class BagWriter:
                 writer.set_custom_data(key, value)
             writer.open()
             if self.flush_period is not None:
-                _flusher(writer.storage)       # fails here if rosbags changed its writers
+                _flusher(writer.storage)()     # the file starts valid; fails here if rosbags
+                                               # changed its writers
         except BaseException:
             self._remove_tmp()
             raise

@@ -157,13 +157,13 @@ def cmd_play(a):
 
 def check_record(a):
     """record: duration, topics, the output bag, --json."""
-    from ..ros.msgtypes import check_msgtype
+    from ..ros.msgtypes import message_class
     from .record import parse_topics
     if a.duration is not None:
         guards.number('--duration', a.duration, 0.0, lo_open=True)
     for t in parse_topics(a.topics).values():
         if t:
-            check_msgtype(t)
+            message_class(t)        # spelled pkg/msg/Name and importable
     check_bag_output(a.output, a.overwrite, '--output')
     _check_json(a)
 

@@ -21,6 +21,7 @@ file: the recorders flush at least every :data:`~.bagio.FLUSH_PERIOD` s, so that
 about that much (see :meth:`.bagio.BagWriter.flush`).
 """
 
+from contextlib import nullcontext
 import os
 from pathlib import Path
 import shutil
@@ -28,7 +29,7 @@ import sqlite3
 import struct
 import tempfile
 
-from .bagio import _partial_root, BagError, BagExistsError, BagWriter, FLUSH_PERIOD
+from .bagio import _partial_root, BagError, BagExistsError, BagReader, BagWriter, FLUSH_PERIOD
 
 __all__ = ['RepairError', 'find_recording', 'scan_mcap', 'repair', 'format_report']
 
@@ -66,6 +67,14 @@ def find_recording(path):
         raise RepairError(f'cannot repair {p}: several storage files ('
                           + ', '.join(str(f) for f in files) + '); name one')
     f = files[0]
+    if (f.parent / 'metadata.yaml').is_file():
+        try:
+            BagReader(f.parent).close()
+        except BagError:
+            pass
+        else:
+            raise RepairError(f'cannot repair {p}: {f.parent} is a readable bag, nothing to '
+                              'repair')
     root = _partial_root(f)
     if root is not None:
         out = root.parent / f.parent.name
@@ -163,14 +172,19 @@ def _chunk_records(body, complete):
 def scan_mcap(path, emit, scan=None):
     """Read every complete record of the MCAP file ``path``; ``emit(channel id, ns, data)``.
 
-    Returns the :class:`_Scan` (``scan``, filled, if given). Records are applied in file
-    order, so a channel's record is in ``scan.channels`` when its messages are emitted.
+    ``path`` may be a binary file object. Returns the :class:`_Scan` (``scan``, filled, if
+    given). Records are applied in file order, so a channel's record is in
+    ``scan.channels`` when its messages are emitted.
     """
     scan = _Scan() if scan is None else scan
-    with open(path, 'rb') as f:
-        size = os.fstat(f.fileno()).st_size
+    with (nullcontext(path) if hasattr(path, 'read') else open(path, 'rb')) as f:
+        size = f.seek(0, 2)
+        f.seek(0)
         scan.size = size
-        if f.read(8) != MAGIC:
+        magic = f.read(8)
+        if len(magic) < 8 and MAGIC.startswith(magic):
+            raise RepairError(f'nothing to recover from {path}: the file has {size} bytes')
+        if magic != MAGIC:
             raise RepairError(f'cannot repair {path}: not an MCAP file (bad magic)')
         pos = 8
         scan.good_bytes = 8
@@ -215,11 +229,13 @@ def scan_mcap(path, emit, scan=None):
 
 def _salvage(scan, body, emit):
     """Messages of the incomplete chunk at the end of the file (uncompressed chunks)."""
+    if len(body) >= 16:
+        start, end = struct.unpack_from('<QQ', body, 0)
+        scan.tail_span = (start, end) if start <= end else None
     try:
-        start, end, compression, records = _chunk_records(body, False)
+        _, _, compression, records = _chunk_records(body, False)
     except (struct.error, ValueError, UnicodeDecodeError):
         return
-    scan.tail_span = (start, end) if start <= end else None
     if compression:
         scan.tail += f', {compression}-compressed: not readable'
         return

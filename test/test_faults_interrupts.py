@@ -1,0 +1,162 @@
+"""Fault injection, interrupts (in process, deterministic): Ctrl-C is never an input error.
+
+A KeyboardInterrupt raised where Ctrl-C can land -- inside the C++ deserializer's call of a
+message constructor, inside a figure or summary write, before a recording starts -- must end
+the command with status 130 and one line saying what was or was not written, never with a
+message blaming the bag, and leave no half-written file.
+"""
+
+import os
+import signal
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from active_sfm_lines import cli, figures, guards  # noqa: E402
+from active_sfm_lines.bags.bagio import BagError, BagReader  # noqa: E402
+from active_sfm_lines.bags.record import record, record_sim  # noqa: E402
+from active_sfm_lines.core import metrics  # noqa: E402
+
+
+@pytest.fixture(scope='module')
+def sim_bag(tmp_path_factory):
+    bag = tmp_path_factory.mktemp('bags') / 'sim'
+    record_sim(bag, duration=2.0)
+    return bag
+
+
+def _interrupting_init(monkeypatch, cls, at):
+    """Make the ``at``-th construction of ``cls`` raise KeyboardInterrupt (a Ctrl-C there)."""
+    orig = cls.__init__
+    n = [0]
+
+    def init(self, *a, **k):
+        n[0] += 1
+        if n[0] == at:
+            raise KeyboardInterrupt
+        orig(self, *a, **k)
+    monkeypatch.setattr(cls, '__init__', init)
+    return n
+
+
+def test_ctrl_c_inside_deserialization_is_an_interrupt(sim_bag, tmp_path, monkeypatch,
+                                                       capsys):
+    # the mechanism: pybind11 reports it as a TypeError caused by the KeyboardInterrupt
+    data = serialize_message(Odometry())
+    n = _interrupting_init(monkeypatch, Odometry, 1)
+    with pytest.raises(TypeError, match='Unable to convert function return value') as ei:
+        deserialize_message(data, Odometry)
+    assert isinstance(ei.value.__cause__, KeyboardInterrupt)
+    assert guards.interrupt_in(ei.value) is ei.value.__cause__
+    # the reader re-raises the interrupt instead of calling the bag corrupt
+    n[0] = -20
+    with BagReader(sim_bag) as rd, pytest.raises(KeyboardInterrupt):
+        for _ in rd.messages(['odom']):
+            pass
+    assert n[0] == 1
+    # and through the command line: 130, one line, no output
+    n[0] = -50
+    out = tmp_path / 'o'
+    rc = cli.main(['replay', str(sim_bag), '-o', str(out)])
+    _, err = capsys.readouterr()
+    assert rc == 130 and err.splitlines() == [
+        'active-sfm-lines replay: interrupted; no output written']
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    # a really corrupt message still is one
+    monkeypatch.undo()
+    with pytest.raises(BagError, match='corrupt nav_msgs/msg/Odometry'):
+        _corrupt_read(tmp_path)
+
+
+def _corrupt_read(tmp_path):
+    from active_sfm_lines.bags.bagio import BagWriter
+    with BagWriter(tmp_path / 'bad') as w:
+        w.add_topic('odom', 'nav_msgs/msg/Odometry')
+        w.write('odom', 1, b'\x00\x01\x00\x00\xff\xff')
+    with BagReader(tmp_path / 'bad') as rd:
+        list(rd.messages())
+
+
+def test_deferred_signals_and_the_console_handler(monkeypatch):
+    before = signal.getsignal(signal.SIGINT)
+    with guards.DeferredSignals() as d:
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert d.signum == signal.SIGINT
+        with pytest.raises(KeyboardInterrupt) as ei:
+            d.check()
+        assert guards.signal_of(ei.value) == signal.SIGINT
+    assert signal.getsignal(signal.SIGINT) is before
+    # console: a Ctrl-C raises; a second within the grace period does not; later ones do
+    now = [1000.0]
+    monkeypatch.setattr(guards.time, 'monotonic', lambda: now[0])
+    monkeypatch.setattr(guards, '_RAISED', [])
+    with pytest.raises(KeyboardInterrupt):
+        guards.console_sigint(signal.SIGINT, None)
+    now[0] += guards.GRACE - 0.1
+    assert guards.console_sigint(signal.SIGINT, None) is None
+    now[0] += 0.2
+    with pytest.raises(KeyboardInterrupt):
+        guards.console_sigint(signal.SIGINT, None)
+
+
+def _raise_at(monkeypatch, target):
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(target, boom)
+
+
+def _files(root):
+    return sorted(os.path.relpath(os.path.join(d, f), root)
+                  for d, _, fs in os.walk(root) for f in fs)
+
+
+def test_interrupted_simulate_says_what_it_wrote(tmp_path, monkeypatch, capsys):
+    out, js = tmp_path / 'sim', tmp_path / 's.json'
+    args = ['simulate', '--duration', '0.5', '--output', str(out), '--json', str(js),
+            '--compare']
+    _raise_at(monkeypatch, 'active_sfm_lines.cli._run')
+    assert cli.main(args) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        'active-sfm-lines simulate: interrupted; nothing written']
+    assert _files(tmp_path) == []
+    monkeypatch.undo()
+    _raise_at(monkeypatch, 'active_sfm_lines.figures.velocity_comparison')
+    assert cli.main(args) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        f'active-sfm-lines simulate: interrupted; wrote {out / "fig3.png"}, nothing else']
+    assert _files(tmp_path) == ['sim/fig3.png']
+    monkeypatch.undo()
+    # Ctrl-C inside savefig and inside the JSON write: no partial file is left
+    _raise_at(monkeypatch, 'matplotlib.figure.Figure.savefig')
+    assert cli.main(args) == 130
+    assert _files(tmp_path) == ['sim/fig3.png']
+    monkeypatch.undo()
+    _raise_at(monkeypatch, 'os.replace')
+    with pytest.raises(KeyboardInterrupt):
+        metrics.write_json(str(js), {'a': 1})
+    monkeypatch.undo()
+    assert _files(tmp_path) == ['sim/fig3.png']
+    assert cli.main(args) == 0 and sorted(_files(tmp_path)) == [
+        's.json', 'sim/fig3.png', 'sim/law_variants.png']
+    assert figures  # the module whose writes are atomic
+
+
+def test_interrupted_montecarlo(tmp_path, monkeypatch, capsys):
+    _raise_at(monkeypatch, 'active_sfm_lines.core.metrics.montecarlo_summary')
+    assert cli.main(['montecarlo', '--runs', '3', '--duration', '0.2', '--json',
+                     str(tmp_path / 'mc.json')]) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        'active-sfm-lines montecarlo: interrupted; nothing written']
+    assert _files(tmp_path) == []
+
+
+def test_record_interrupted_before_it_started_keeps_nothing(tmp_path):
+    def ready(node):
+        os.kill(os.getpid(), signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        record(tmp_path / 'bag', {'chatter': 'std_msgs/msg/String'}, on_ready=ready)
+    assert list(tmp_path.iterdir()) == []
