@@ -44,7 +44,7 @@ def no_work(monkeypatch):
 
 @pytest.fixture
 def place(tmp_path):
-    """A directory with a bag, a crashed recording, a regular file and a plain directory."""
+    """Make a directory with a bag, a crashed recording, a regular file, plain directories."""
     from std_msgs.msg import String
     bag = tmp_path / 'bag'
     with BagWriter(bag) as w:
@@ -268,7 +268,7 @@ def test_memory_refusal_names_the_estimate(capsys):
 
 
 def test_demo_seed_range_is_the_nodes():
-    """demo --seed is checked against the range sim_base declares for its seed."""
+    """Check demo --seed against the range sim_base declares for its seed."""
     rclpy = pytest.importorskip('rclpy')
     from active_sfm_lines.ros.nodes.sim_base import SimBaseNode
     ctx = rclpy.Context()

@@ -14,7 +14,6 @@ import subprocess
 import sys
 
 import pytest
-from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from active_sfm_lines import cli
@@ -28,7 +27,7 @@ def _seq(bag):
 
 
 def _crashed_mcap(tmp_path, n=60, flush_every=10):
-    """A bag of ``n`` messages, flushed every ``flush_every``, closed; its MCAP bytes."""
+    """Return the MCAP bytes of ``n`` messages flushed every ``flush_every``, closed."""
     with BagWriter(tmp_path / 'full', flush_period=3600) as w:
         w.add_topic('chatter', 'std_msgs/msg/String')
         w.add_topic('silent', 'std_msgs/msg/String')
@@ -82,8 +81,11 @@ def _seq_counts(bag):
 
 
 def test_repair_recovers_every_complete_message_at_every_cut(tmp_path):
-    """Cut the file at every byte: the scan gives a prefix of the messages, growing with the
-    cut; the repair (every 250th cut and the whole file) a bag holding exactly that prefix."""
+    """Cut the file at every byte: the messages read are a prefix, growing with the cut.
+
+    The scan runs at every cut, the repair at every 250th and on the whole file: its bag
+    holds exactly that prefix.
+    """
     from io import BytesIO
     from rclpy.serialization import deserialize_message
     data = _crashed_mcap(tmp_path)
@@ -118,7 +120,7 @@ def test_repair_recovers_every_complete_message_at_every_cut(tmp_path):
 
 
 def _kill_self(tmp_path, storage, n_flushed, n_more):
-    """A writer process that flushes ``n_flushed`` messages, writes more, SIGKILLs itself."""
+    """Run a writer that flushes ``n_flushed`` messages, writes more, SIGKILLs itself."""
     code = f'''
 import os, signal
 from std_msgs.msg import String

@@ -221,8 +221,8 @@ class BagWriter:
                 writer.set_custom_data(key, value)
             writer.open()
             if self.flush_period is not None:
-                _flusher(writer.storage)()     # the file starts valid; fails here if rosbags
-                                               # changed its writers
+                # the file starts valid (header on disk); fails here if rosbags changed
+                _flusher(writer.storage)()
         except BaseException:
             self._remove_tmp()
             raise
