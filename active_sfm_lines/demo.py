@@ -29,9 +29,16 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     bag = None
     if record:
         from .bags.record import demo_topics, record_demo
-        rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
-                                  topics=demo_topics(measurements), sim=sim,
-                                  measurements=measurements)
+        t_bag = time.time_ns()
+        try:
+            rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
+                                      topics=demo_topics(measurements), sim=sim,
+                                      measurements=measurements)
+        except BaseException:
+            # interrupted just after the bag was renamed into place: it is written
+            if _new(record, t_bag):
+                written.append(os.path.abspath(record))
+            raise
         bag = {'path': os.path.abspath(record), 'storage': storage, 'messages': counts}
         written.append(bag['path'])
     else:
@@ -51,7 +58,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
         # figures are written one by one, each atomically: name the finished ones
         for f in ('errors', 'velocities', 'eigenvalues', 'lines3d'):
             p = os.path.join(output, f'{f}.png')
-            if os.path.exists(p) and os.stat(p).st_mtime_ns >= t_fig - 10 ** 7:
+            if _new(p, t_fig):
                 written.append(p)
         raise
     written.extend(paths)
@@ -66,3 +73,11 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
                'sigma2_final': list(rec.sigma2[-1][1:]) if rec.sigma2 else None,
                'figures': paths}
     return summary, paths
+
+
+def _new(path, t_ns):
+    """Tell whether ``path`` exists and was made at or after ``t_ns`` (10 ms slack)."""
+    try:
+        return os.stat(path).st_mtime_ns >= t_ns - 10 ** 7
+    except OSError:
+        return False
