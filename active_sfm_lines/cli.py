@@ -4,6 +4,7 @@ Every subcommand accepts ``--json PATH`` and writes a summary there.
 """
 
 import argparse
+import importlib
 import os
 import signal
 import sys
@@ -21,6 +22,23 @@ DEMO_SEED_RANGE = (0, 2 ** 31 - 1)
 SIM_SEED_RANGE = (0, 2 ** 63 - 1)
 #: a run whose |nu| exceeds this is halted as diverged (core.simulation.SimConfig.nu_abort)
 NU_ABORT = 10.0
+
+
+#: modules each command needs, imported before it starts (see main)
+PRELOAD = {
+    'simulate': ('numpy', 'active_sfm_lines.core.simulation', 'active_sfm_lines.figures'),
+    'montecarlo': ('numpy', 'active_sfm_lines.core.simulation'),
+    'demo': ('rclpy', 'rclpy.executors', 'rclpy.serialization', 'active_sfm_lines.ros.loop',
+             'active_sfm_lines.bags.record', 'active_sfm_lines.figures', 'rosbags.rosbag2',
+             'rosbags.typesys'),
+    'replay': ('rclpy.serialization', 'active_sfm_lines.bags.replay',
+               'active_sfm_lines.figures', 'rosbags.rosbag2', 'rosbags.typesys'),
+    'play': ('rclpy', 'rclpy.executors', 'active_sfm_lines.bags.play', 'rosbags.rosbag2'),
+    'record': ('rclpy', 'rclpy.executors', 'active_sfm_lines.bags.record', 'rosbags.rosbag2',
+               'rosbags.typesys'),
+    'bag repair': ('rclpy.qos', 'active_sfm_lines.bags.repair', 'rosbags.rosbag2',
+                   'rosbags.rosbag2.storage_mcap', 'rosbags.typesys'),
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -300,7 +318,14 @@ def main(argv=None):
     """
     a = argparse.Namespace(cmd=None, written=[])
     try:
-        a = build_parser().parse_args(argv)
+        # A Ctrl-C while a C extension initialises can come out as an ImportError (numpy:
+        # "PyCapsule_Import could not import module 'datetime'"): the imports a command
+        # needs are done here with signals deferred, and the interrupt raised after them
+        with guards.DeferredSignals() as sig:
+            a = build_parser().parse_args(argv)
+            for module in PRELOAD.get(a.cmd, ()):
+                importlib.import_module(module)
+        sig.check()
         a.written = []
         a.check(a)
         return a.func(a)

@@ -91,9 +91,12 @@ class Proc:
         self.p.send_signal(sig)
 
 
-def _wait(cond, timeout=90.0, what=''):
+def _wait(cond, timeout=90.0, what='', proc=None):
     t0 = time.monotonic()
     while not cond():
+        if proc is not None and proc.p.poll() is not None:
+            raise AssertionError(f'the process ended (status {proc.p.returncode}) before '
+                                 f'{what}: {proc.err()[-3000:]}')
         if time.monotonic() - t0 > timeout:
             raise AssertionError(f'timed out waiting for {what}')
         time.sleep(0.005)
@@ -160,7 +163,7 @@ def test_sigkill_during_record_then_repair(seconds, tmp_path, ticks, capsys):
     rec = Proc(['record', 'ticks:std_msgs/msg/Header', '-o', str(tmp_path / 'run')],
                tmp_path, 'record')
     try:
-        _wait(ticks.matched, what='the recorder to subscribe')
+        _wait(ticks.matched, what='the recorder to subscribe', proc=rec)
         ticks.publish_for(seconds)
         rec.kill(signal.SIGKILL)
     finally:
@@ -200,10 +203,10 @@ def test_sigint_during_record(moment, tmp_path, ticks):
     rec = Proc(['record', 'ticks:std_msgs/msg/Header', '-o', str(bag)], tmp_path, 'record')
     try:
         if moment == 'imports':
-            _wait(rec.in_main, what='numpy to load')
+            _wait(rec.in_main, what='numpy to load', proc=rec)
             rec.kill(signal.SIGINT)
         else:
-            _wait(ticks.matched, what='the recorder to subscribe')
+            _wait(ticks.matched, what='the recorder to subscribe', proc=rec)
             ticks.publish_for(1.0)
             rec.kill(signal.SIGTERM if moment == 'sigterm' else signal.SIGINT)
             if moment == 'twice':
@@ -249,11 +252,11 @@ def test_sigint_during_replay(moment, tmp_path, long_bag):
               tmp_path, 'replay')
     try:
         if moment == 'imports':
-            _wait(rp.in_main, what='numpy to load')
+            _wait(rp.in_main, what='numpy to load', proc=rp)
         elif moment == 'outputs':
-            _wait(lambda: any(tmp_path.glob('.o.*.partial')), what='the outputs')
+            _wait(lambda: any(tmp_path.glob('.o.*.partial')), what='the outputs', proc=rp)
         else:
-            _wait(lambda: rp.has_open(mcap), what='the bag to be opened')
+            _wait(lambda: rp.has_open(mcap), what='the bag to be opened', proc=rp)
             if moment != 'opened':
                 time.sleep(float(moment.split('+')[1]))
         rp.kill(signal.SIGINT)
@@ -280,14 +283,14 @@ def test_sigint_during_demo(moment, tmp_path):
                str(js), '--record', str(bag)], tmp_path, 'demo')
     try:
         if moment == 'imports':
-            _wait(dm.in_main, what='numpy to load')
+            _wait(dm.in_main, what='numpy to load', proc=dm)
         elif moment == 'nodes starting':
-            _wait(lambda: 'sim_base ready' in dm.err(), what='sim_base')
+            _wait(lambda: 'sim_base ready' in dm.err(), what='sim_base', proc=dm)
         elif moment == 'running':
-            _wait(lambda: 'controller ready' in dm.err(), what='the controller')
+            _wait(lambda: 'controller ready' in dm.err(), what='the controller', proc=dm)
             time.sleep(1.0)
         else:
-            _wait(bag.exists, what='the bag to be closed')
+            _wait(bag.exists, what='the bag to be closed', proc=dm)
         dm.kill(signal.SIGINT)
     finally:
         rc, stdout, err = dm.finish()
