@@ -1,11 +1,12 @@
 """Fault injection on real processes: SIGKILL and SIGINT at several moments.
 
-SIGKILL during ``record`` then ``bag repair``; SIGINT during ``replay``, ``demo`` and
-``record``. The commands run as a user runs them, through the ``active-sfm-lines`` console script
-(``pip install .`` first). Moments are found from what the process visibly does (numpy
-loaded: inside main; the bag file open; a node's "ready" line; a temporary output directory
-appearing), not from wall-clock guesses, and results are judged by message counts and
-stamps, so a loaded machine makes the tests slower, not flaky.
+SIGKILL during ``record`` then ``bag repair``; SIGINT during ``replay``, ``demo``,
+``record`` and ``play``. The commands run as a user runs them, through the
+``active-sfm-lines`` console script (``pip install .`` first). Moments are found from
+what the process visibly does (numpy loaded: inside main; the bag file open; a node's
+"ready" line; a temporary output directory appearing), not from wall-clock guesses, and
+results are judged by message counts and stamps, so a loaded machine makes the tests
+slower, not flaky.
 
 * SIGKILL: a 50 Hz publisher (sequence number in ``frame_id``, publish time in the stamp)
   is recorded; after the kill, ``bag repair`` must give a bag that BagReader reads, holding
@@ -17,6 +18,7 @@ stamps, so a loaded machine makes the tests slower, not flaky.
   written is there and readable.
 """
 
+import json
 import os
 import re
 import signal
@@ -311,3 +313,26 @@ def test_sigint_during_demo(moment, tmp_path):
         assert f.startswith(str(figs)) and os.path.getsize(f) > 10000
     if figs.exists():
         assert sorted(str(p) for p in figs.iterdir()) == sorted(written[1:])
+
+
+# --------------------------------------------------------------------------------------------
+# SIGINT during play
+# --------------------------------------------------------------------------------------------
+
+def test_sigint_during_play(tmp_path, long_bag):
+    js = tmp_path / 'p.json'
+    pl = Proc(['play', str(long_bag), '--json', str(js)], tmp_path, 'play')
+    try:
+        _wait(lambda: pl.has_open(next(long_bag.glob('*.mcap'))), what='the bag', proc=pl)
+        time.sleep(1.5)
+        pl.kill(signal.SIGINT)
+    finally:
+        rc, stdout, err = pl.finish()
+    lines = _own_lines(err)
+    assert rc == 130 and 'Traceback' not in err and stdout == '', err
+    m = re.fullmatch(r'active-sfm-lines play: interrupted; published (\d+) messages in \S+ s: '
+                     r'(.*); summary \S+', lines[0]) if len(lines) == 1 else None
+    assert m, err
+    s = json.loads(js.read_text())
+    assert s['interrupted'] and sum(s['messages'].values()) == int(m[1]) > 0
+    assert int(m[1]) < 4000          # stopped well before the 40 s bag's end
