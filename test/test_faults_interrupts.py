@@ -160,3 +160,30 @@ def test_record_interrupted_before_it_started_keeps_nothing(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         record(tmp_path / 'bag', {'chatter': 'std_msgs/msg/String'}, on_ready=ready)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_interrupted_repair_leaves_only_the_crashed_recording(tmp_path, monkeypatch, capsys):
+    from active_sfm_lines.bags import repair as rp
+    from active_sfm_lines.bags.bagio import BagWriter
+    from std_msgs.msg import String
+    w = BagWriter(tmp_path / 'run', flush_period=3600)
+    w.open()
+    for k in range(30):
+        w.write('chatter', k + 1, String(data=f'm{k}'))
+    w.flush()
+    w._writer.storage.bio.close()
+    listing = _files(tmp_path)
+    assert cli.main(['bag', 'repair', str(tmp_path / 'run')]) == 2
+    assert 'the unfinished recording of it is ' in capsys.readouterr().err
+    (partial,) = tmp_path.glob('.run.*.partial')
+    orig = rp._Out.write
+
+    def write(self, *a):
+        if sum(self.counts.values()) == 20:
+            raise KeyboardInterrupt
+        orig(self, *a)
+    monkeypatch.setattr(rp._Out, 'write', write)
+    assert cli.main(['bag', 'repair', str(partial), '--json', str(tmp_path / 'r.json')]) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        'active-sfm-lines bag repair: interrupted; nothing written']
+    assert _files(tmp_path) == listing

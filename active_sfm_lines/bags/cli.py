@@ -105,6 +105,7 @@ def cmd_replay(a):
         print(('\n' if progress else '') + 'active-sfm-lines replay: interrupted; no output '
               'written', file=sys.stderr)
         return 130
+    a.written.append(s['output'])
     print(s.pop('table'))
     for ln in s['lines']:
         c = ln['convergence_time']
@@ -116,7 +117,6 @@ def cmd_replay(a):
         print(f'dropped: {dropped} ({s["drop_reasons"]})', file=sys.stderr)
     print(f"replayed {s['bag_duration']:.2f} s of bag in {s['replay_wall_time']:.2f} s "
           f"({s['speed']:.0f}x real time); output: {s['output']}")
-    a.written.append(s['output'])
     _write_json(a, s)
     return 0
 

@@ -54,7 +54,9 @@ def find_recording(path):
     """
     p = Path(os.path.abspath(os.fspath(path)))
     if not p.exists():
-        raise RepairError(f'cannot repair {p}: no such file or directory')
+        crashed = sorted(p.parent.glob(f'.{p.name}.*.partial')) if p.parent.is_dir() else []
+        raise RepairError(f'cannot repair {p}: no such file or directory' + (
+            f'; the unfinished recording of it is {crashed[-1]}' if crashed else ''))
     if p.is_file():
         files = [p]
     else:
