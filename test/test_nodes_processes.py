@@ -7,7 +7,6 @@ controller's last command is zero.
 """
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +29,7 @@ from active_sfm_lines.core.geometry import line_error
 from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
 from active_sfm_lines.ros.loop import config_file
 
+PACKAGE = 'active_sfm_lines'
 NODES = ('sim_base', 'estimator', 'controller')
 #: one line; the base starts moving 3 s after the first command, so that the probe has
 #: discovered every publisher before the error starts to fall (DDS discovery between
@@ -37,16 +37,42 @@ NODES = ('sim_base', 'estimator', 'controller')
 SIM_ARGS = ['-p', 'n_lines:=1', '-p', 'start_delay:=3.0']
 
 
+def _script_dirs():
+    """Where the console scripts may be, in the order they are looked up.
+
+    ``colcon build`` installs them in ``<prefix>/lib/active_sfm_lines`` (setup.cfg), which
+    ``colcon test`` does not put on PATH: the prefix comes from the ament index, then this
+    Python's prefix; ``pip install`` puts them next to the interpreter; then PATH.
+    """
+    dirs = []
+    try:
+        from ament_index_python.packages import get_package_prefix
+        dirs.append(os.path.join(get_package_prefix(PACKAGE), 'lib', PACKAGE))
+    except (ImportError, KeyError, OSError, ValueError):   # not in an index, or none set
+        pass
+    dirs += [os.path.join(sys.prefix, 'lib', PACKAGE), os.path.dirname(sys.executable)]
+    return dirs + os.environ.get('PATH', '').split(os.pathsep)
+
+
 def _script(name):
-    path = os.path.join(os.path.dirname(sys.executable), name)
-    return path if os.path.exists(path) else shutil.which(name)
+    for d in _script_dirs():
+        path = os.path.join(d, name)
+        if d and os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    return None
+
+
+def _skip_without(names):
+    missing = [n for n in names if _script(n) is None]
+    if missing:
+        pytest.skip(f'console scripts {missing} not found in {_script_dirs()[:3]} nor on PATH '
+                    '(pip install ., or colcon build and source install/setup.bash)')
 
 
 @pytest.fixture
 def processes(tmp_path):
-    missing = [n for n in NODES if _script(n) is None]
-    if missing:
-        pytest.skip(f'console scripts not installed: {missing} (pip install -e .)')
+    _skip_without(NODES)
+    print('scripts: ' + ', '.join(_script(n) for n in NODES))
     procs = {}
 
     def start(n):
@@ -193,3 +219,41 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         ex.shutdown()
         probe.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
+    """A wrong type exits 2 with one line; an integer is a double; an unknown name a warning."""
+    _skip_without(['estimator'])
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('estimator:\n  ros__parameters:\n    alpha: abc\n')
+    r = subprocess.run([_script('estimator'), '--ros-args', '--params-file', str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.strip() == ("estimator: cannot start: estimator parameter alpha must be a "
+                                "number, got 'abc'"), r.stderr
+    assert 'Traceback' not in r.stdout + r.stderr
+    mine = tmp_path / 'mine.yaml'
+    mine.write_text('estimator:\n  ros__parameters:\n    alpha: 300\n    alpah: 500\n')
+    p = subprocess.Popen([_script('estimator'), '--ros-args', '--params-file', str(mine)],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        t_end = time.monotonic() + 30.0
+        while time.monotonic() < t_end:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'estimator ready' in line:
+                break
+        out = ''.join(lines)
+        assert "unknown estimator parameter 'alpah'" in out and "did you mean 'alpha'" in out
+        assert 'estimator ready (alpha 300)' in out, out
+        p.send_signal(signal.SIGINT)
+        assert p.wait(10) == 0
+        assert 'Traceback' not in out + p.stdout.read()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+        p.stdout.close()

@@ -4,15 +4,18 @@ import cv2
 import numpy as np
 import pytest
 
-from active_sfm_lines.vision.render import (demo_sequence, project_points, render_lines,
-                                            true_normals)
 from active_sfm_lines.core.supervisor import Controller
-from active_sfm_lines.sim.world import CameraModel, Occluder, SimWorld
-from active_sfm_lines.vision.tracker import (Camera, LineTracker, MovingEdgeLine,
-                                             normal_from_points, TrackerParams)
+from active_sfm_lines.sim.world import Occluder, SimCamera, SimWorld
+from active_sfm_lines.vision.camera import Camera
+from active_sfm_lines.vision.fit import normal_from_points
+from active_sfm_lines.vision.render import demo_sequence, render_lines
+from active_sfm_lines.vision.tracker import LineTracker, MovingEdgeLine, TrackerParams
+from vision_helpers import true_normals
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+CAM = Camera(K)
 D_BARREL = np.array([-0.25, 0.08, 1e-3, -5e-4, 0.0])
+K_SKEW = K + np.array([[0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])   # s = 5 px
 N_FRAMES = 60
 HIDDEN = range(20, 35)          # 15 frames = 0.5 s at 30 Hz
 HIDDEN_LINE = 1
@@ -83,6 +86,71 @@ def test_render_clips_near_plane_and_draws_occluder():
         render_lines(np.zeros((2, 3)), K)
 
 
+def test_render_applies_skew():
+    """A vertical 3D line images as u = cx + s (v - cy) / fy: the renderer uses K[0, 1]."""
+    seg = np.array([[[0.0, -0.35, 1.0], [0.0, 0.35, 1.0]]])
+    flat = render_lines(seg, K_SKEW, noise_sigma=0, blur_px=0, background='flat')
+    for v in (60, 240, 420):
+        dark = 150.0 - flat[v].astype(float)
+        centre = (dark * np.arange(640)).sum() / dark.sum()
+        assert abs(centre - (320.0 + 5.0 * (v - 240.0) / 600.0)) < 0.02, v
+
+
+# ----------------------------------------------------------------------------- camera
+
+@pytest.mark.parametrize('D', [None, D_BARREL])
+def test_skew_camera_projects_and_undistorts_with_k(D):
+    """Camera with K[0, 1] = s: pixel = K (x_d, 1); undistort inverts it (OpenCV drops s)."""
+    rng = np.random.default_rng(1)
+    P = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5], (50, 3))
+    xn = P[:, :2] / P[:, 2:]
+    cam = Camera(K_SKEW, D)
+    px = cam.project(P)
+    plain = Camera(K, D).project(P)          # the same camera without skew
+    assert np.allclose(px[:, 1], plain[:, 1], rtol=0, atol=1e-9)
+    assert np.allclose(px[:, 0] - plain[:, 0], 5.0 * (plain[:, 1] - 240.0) / 600.0,
+                       rtol=0, atol=1e-9)
+    if D is None:
+        assert np.allclose(px, xn @ K_SKEW[:2, :2].T + K_SKEW[:2, 2], rtol=0, atol=1e-9)
+    assert np.allclose(cam.undistort(px, normalized=True, accurate=True), xn, rtol=0,
+                       atol=1e-9)
+    und = cam.undistort(px, accurate=True)                 # undistorted pixels K (x, 1)
+    assert np.allclose(und, xn @ K_SKEW[:2, :2].T + K_SKEW[:2, 2], rtol=0, atol=1e-6)
+    assert np.allclose(cam.normalized(und), xn, rtol=0, atol=1e-9)
+    assert np.allclose(cam.distort(und), px, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize('D', [None, D_BARREL])
+def test_skew_normal_from_points_exact(D):
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        P1 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
+        P2 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
+        px = Camera(K_SKEW, D).project(P1 + np.linspace(0, 1, 15)[:, None] * (P2 - P1))
+        h = normal_from_points(px, K_SKEW, D)
+        h_true = true_normals([[P1, P2]])[0]
+        assert h @ h_true > 0 and np.linalg.norm(np.cross(h, h_true)) < 1e-10
+
+
+@pytest.mark.parametrize('D', [None, D_BARREL])
+def test_skew_tracking_accuracy_and_ignoring_skew_fails(seq, D):
+    """Skewed camera (5 px): tracked with K_SKEW, as accurate as without skew; K without it fails.
+
+    Dropping K[0, 1] is what OpenCV's projectPoints and undistortPoints would do.
+    """
+    sub = seq[::3]
+    rng = np.random.default_rng(7)
+    frames = [render_lines(s, K_SKEW, D, rng=rng, noise_sigma=5.0, blur_px=1.0) for s in sub]
+    _, outs, rows = run_tracker(frames, sub, D, tracker=LineTracker(K_SKEW, D))
+    assert all(len(o.ids) == 3 for o in outs)
+    err = np.array([r[3] for r in rows])
+    assert np.median(err) <= 1e-3, f'median angle {np.median(err):.2e} rad'
+    first = {i: line for f, i, line, _ in rows if f == 0}
+    assert all(first[i] == line for _, i, line, _ in rows)
+    _, _, rows = run_tracker(frames, sub, D, tracker=LineTracker(K, D))
+    assert np.median([r[3] for r in rows]) > 2e-3
+
+
 # ----------------------------------------------------------------------------- normals
 
 @pytest.mark.parametrize('D', [None, D_BARREL, [0.1, -0.05, 0.002, 0.001, 0.01]])
@@ -92,7 +160,7 @@ def test_normal_from_points_exact(D):
         P1 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
         P2 = rng.uniform([-0.6, -0.4, 1.0], [0.6, 0.4, 2.5])
         pts3 = P1 + np.linspace(0, 1, 15)[:, None] * (P2 - P1)
-        px = project_points(pts3, K, D)
+        px = Camera(K, D).project(pts3)
         h = normal_from_points(px, K, D)
         h_true = true_normals([[P1, P2]])[0]
         assert abs(np.linalg.norm(h) - 1.0) < 1e-12
@@ -166,7 +234,7 @@ def test_wrong_intrinsics_are_detected(clean_run, seq):
 
 
 def test_occluded_line_is_reacquired_with_its_id(seq):
-    pts = project_points(seq[HIDDEN.start:HIDDEN.stop, HIDDEN_LINE], K).reshape(-1, 2)
+    pts = CAM.project(seq[HIDDEN.start:HIDDEN.stop, HIDDEN_LINE]).reshape(-1, 2)
     box = (*(pts.min(0) - 25.0), *(pts.max(0) + 25.0))
     frames = render_sequence(seq, occluder_for=lambda f: box if f in HIDDEN else None)
     tr = LineTracker(K)
@@ -189,7 +257,7 @@ def test_occluded_line_is_reacquired_with_its_id(seq):
 
 def test_initialize_from_endpoints_keeps_requested_order(seq):
     img = render_lines(seq[0], K, rng=11)
-    ends = project_points(seq[0], K)[::-1] + np.array([2.0, -3.0])   # reversed, offset
+    ends = CAM.project(seq[0])[::-1] + np.array([2.0, -3.0])   # reversed, offset
     tr = LineTracker(K)
     ids = tr.initialize(img, endpoints=ends)
     h = np.stack([tr.lines[i].h for i in ids])
@@ -211,7 +279,7 @@ def test_hough_fallback_initialises_the_same_lines(seq):
 
 def test_two_tracks_on_one_line_do_not_coexist(seq):
     img = render_lines(seq[0], K, rng=5)
-    ends = project_points(seq[0, :1], K)
+    ends = CAM.project(seq[0, :1])
     tr = LineTracker(K)
     a, b = tr.initialize(img, endpoints=np.concatenate([ends, ends + 2.0]))
     for f in range(1, 6):
@@ -253,10 +321,11 @@ def test_bad_input_raises_value_error():
         LineTracker(np.diag([600.0, -600.0, 1.0]))
     with pytest.raises(ValueError, match='plumb_bob'):
         LineTracker(K, D=[0.1, 0.2, 0.3])
-    K_skew = K.copy()
-    K_skew[0, 1] = 1.0
-    with pytest.raises(ValueError, match='zero skew'):
-        LineTracker(K_skew)
+    K_low = K.copy()
+    K_low[1, 0] = 1.0
+    with pytest.raises(ValueError, match=r'\[0, fy, cy\]'):
+        LineTracker(K_low)
+    assert LineTracker(K_SKEW).cam.skew == 5.0          # skew is supported (test_skew_*)
     with pytest.raises(ValueError, match='does not match the image'):
         LineTracker(K).update(np.zeros((200, 200), np.uint8))   # cx = 320 outside a 200 px
     with pytest.raises(ValueError, match='does not match the image'):
@@ -307,7 +376,7 @@ def _demo_motion():
 
 def _visible_px(seg, cam, margin=5.0):
     """Length (px) of the segment's image inside the image, ``margin`` px from the border."""
-    p = project_points(seg[0] + np.linspace(0, 1, 201)[:, None] * (seg[1] - seg[0]), cam.K)
+    p = cam.project(seg[0] + np.linspace(0, 1, 201)[:, None] * (seg[1] - seg[0]))
     w, h = cam.size
     inside = ((p[:, 0] > margin) & (p[:, 0] < w - margin) & (p[:, 1] > margin)
               & (p[:, 1] < h - margin))
@@ -321,9 +390,9 @@ def _angles(h_est, h_true):
 @pytest.fixture(scope='module')
 def sim_run():
     world, frames = _demo_motion()
-    cam = CameraModel()              # the sim_base defaults: noise 5, blur 1 px
+    cam = SimCamera()                # the sim_base defaults: noise 5, blur 1 px
     # occluder: the hidden line's extent over the window plus 15 px
-    pts = np.concatenate([project_points(s[SIM_HIDDEN_LINE], cam.K) for t, s in frames
+    pts = np.concatenate([cam.project(s[SIM_HIDDEN_LINE]) for t, s in frames
                           if SIM_HIDE[0] <= t < SIM_HIDE[1]])
     rect = (*(pts.min(0) - 15.0), *(pts.max(0) + 15.0))
     occ = Occluder(rect, SIM_HIDE)
@@ -331,23 +400,22 @@ def sim_run():
     images = [render_lines(s, cam.K, cam.D, cam.size, rng, cam.noise_sigma, cam.blur_px,
                            occluder=occ.at(t)) for t, s in frames]
     tr = LineTracker(cam.K, cam.D)
-    ids = tr.initialize(images[0], endpoints=project_points(frames[0][1], cam.K))
+    ids = tr.initialize(images[0], endpoints=cam.project(frames[0][1]))
     outs = [tr.update(img) for img in images]
     return frames, outs, ids, rect, cam
 
 
 def test_demo_motion_moves_the_lines(sim_run):
     frames, _, _, rect, cam = sim_run
-    shift = [np.linalg.norm(project_points(s, cam.K) - project_points(frames[0][1], cam.K),
-                            axis=-1).max() for _, s in frames]
+    shift = [np.linalg.norm(cam.project(s) - cam.project(frames[0][1]), axis=-1).max()
+             for _, s in frames]
     assert max(shift) > 30.0, 'the lines hardly moved in the image'
     # the occluder covers no point of the other lines during the window
     x0, y0, x1, y1 = rect
     for t, s in frames:
         if SIM_HIDE[0] <= t < SIM_HIDE[1]:
             for j in set(range(3)) - {SIM_HIDDEN_LINE}:
-                p = project_points(s[j, 0] + np.linspace(0, 1, 50)[:, None]
-                                   * (s[j, 1] - s[j, 0]), cam.K)
+                p = cam.project(s[j, 0] + np.linspace(0, 1, 50)[:, None] * (s[j, 1] - s[j, 0]))
                 assert not np.any((p[:, 0] > x0) & (p[:, 0] < x1)
                                   & (p[:, 1] > y0) & (p[:, 1] < y1))
 

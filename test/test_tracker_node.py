@@ -11,8 +11,8 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_msgs.msg import Header
 
 from active_sfm_lines.ros import msgs
-from active_sfm_lines.vision.render import true_normals
-from active_sfm_lines.sim.world import CameraModel, SimWorld
+from active_sfm_lines.sim.world import SimCamera, SimWorld
+from vision_helpers import true_normals
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -53,7 +53,7 @@ def ros():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     world = SimWorld(n_lines=3)
-    cam = CameraModel()
+    cam = SimCamera()
     ends = world.image_endpoints(cam)
     node = LineTrackerNode(context=ctx, parameter_overrides=[
         Parameter('endpoints', value=[float(v) for v in ends.ravel()]),
@@ -178,7 +178,7 @@ def test_initialises_from_lsd_without_endpoints():
     rclpy.init(context=ctx)
     try:
         node = LineTrackerNode(context=ctx)
-        world, cam = SimWorld(n_lines=3), CameraModel()
+        world, cam = SimWorld(n_lines=3), SimCamera()
         node._on_info(_info(cam, 1.0))
         published = []
         node.pub.publish = published.append
@@ -190,7 +190,7 @@ def test_initialises_from_lsd_without_endpoints():
         truth = true_normals(world.segments_cam())
         a = np.arccos(np.clip(np.abs(h @ truth.T), 0, 1))
         assert sorted(a.argmin(1).tolist()) == [0, 1, 2] and a.min(1).max() < 2e-3
-        with pytest.raises(ValueError, match='4 finite numbers per line'):
+        with pytest.raises(ValueError, match='endpoints must have a multiple of 4 values, got 3'):
             LineTrackerNode(context=ctx, parameter_overrides=[
                 Parameter('endpoints', value=[1.0, 2.0, 3.0])])
         node.destroy_node()
@@ -220,9 +220,32 @@ def test_sim_base_image_mode_publishes_images_not_normals():
         assert got['image'].header == info.header == got['truth'].header
         assert got['image'].header.frame_id == FRAME
         assert np.median(img[55:95, 150:450]) == pytest.approx(205, abs=15)   # occluder
-        with pytest.raises(ValueError, match="'normals' or 'image'"):
+        with pytest.raises(ValueError,
+                           match="measurements must be one of normals, image; got 'pixels'"):
             SimBaseNode(context=ctx, parameter_overrides=[
                 Parameter('measurements', value='pixels')])
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_session_accepts_and_uses_a_skewed_camera_info():
+    """Track with a CameraInfo K of skew K[0, 1] = 5 px (the sim renders with it too)."""
+    from active_sfm_lines.ros.tracker_io import Dropped, TrackerSession
+    from active_sfm_lines.vision.tracker import TrackerParams
+    K = SimCamera().K.copy()
+    K[0, 1] = 5.0
+    world, cam = SimWorld(n_lines=3), SimCamera(K)
+    session = TrackerSession(TrackerParams(), endpoints=world.image_endpoints(cam))
+    assert session.set_camera_info(_info(cam, 1.0)) == 'new'
+    assert session.camera[0][0, 1] == 5.0
+    truth = true_normals(world.segments_cam())
+    for k in range(3):
+        _, _, out, _, cloud = session.process(_image(world, cam, 1.0 + k / 30))
+        ids, h = msgs.cloud_to_normals(cloud)
+        assert ids.tolist() == [0, 1, 2]
+        assert np.arccos(np.clip(np.abs(np.sum(h * truth, 1)), 0, 1)).max() < 2e-3
+    K_bad = K.copy()
+    K_bad[1, 0] = 1.0                    # not a pinhole K: refused, with the expected form
+    with pytest.raises(Dropped, match=r'\[0, fy, cy\]'):
+        session.set_camera_info(_info(cam, 2.0, K=K_bad))

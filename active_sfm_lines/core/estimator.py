@@ -5,13 +5,14 @@ Used by the ``estimator`` node and by offline replay; it never imports rclpy.
 Interpolation scheme
 --------------------
 Odometry twists (base_link, e.g. 50 Hz) are converted on arrival to the camera frame with the
-extrinsic (:meth:`base.Extrinsic.camera_twist`) and then to the paper's convention with
-:func:`dynamics.paper_twist`, and buffered by stamp. On a normals message at stamp t1 whose
-line was last measured at t0, the twist is interpolated linearly in the buffer at t0 and at t1
-(held at the last sample if t1 is past it by at most ``odom_hold``), and
-:meth:`observer.LineObserver.update` integrates eq. (obs_z) over [t0, t1] with h nlerp-ed and
-the twist interpolated linearly between the two ends, in RK4 sub-steps of at most
-``max_substep``. Nothing is held constant over an interval.
+extrinsic (:meth:`extrinsic.Extrinsic.camera_twist`) and then to the paper's convention with
+:func:`dynamics.paper_twist` (both through their float twins in :mod:`.floats`), and buffered
+by stamp. On a normals message at stamp t1 whose line was last measured at t0, the twist is
+interpolated linearly in the buffer at t0 and at t1 (held at the last sample if t1 is past it
+by at most ``odom_hold``), and :meth:`observer.LineObserver.update` integrates eq. (obs_z)
+over [t0, t1] for those lines (its ``rows``) with h nlerp-ed and the twist interpolated
+linearly between the two ends, in RK4 sub-steps of at most ``max_substep``. Nothing is held
+constant over an interval.
 
 Option ``odom_knots`` (core only, off in the node for latency): every odometry sample inside
 [t0, t1] becomes a knot, with h nlerp-ed to it, and the interval is integrated piecewise, so
@@ -32,8 +33,7 @@ import math
 
 import numpy as np
 
-from . import dynamics as dyn
-from . import kernels
+from . import floats
 from .extrinsic import Extrinsic
 from .geometry import check_finite
 from .observer import LineObserver
@@ -68,7 +68,7 @@ class TwistBuffer:
         cost of a lag of about ``smoothing`` when the velocity changes.
         """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
-        self._to_camera = self.extrinsic.camera_twist_floats()
+        self._to_camera = floats.camera_twist_map(self.extrinsic.R, self.extrinsic.t)
         self.duration = float(duration)
         self.smoothing = float(smoothing)
         self._t, self._nu, self._om = [], [], []
@@ -77,16 +77,6 @@ class TwistBuffer:
     def t(self):
         """Stamps of the buffered samples (array)."""
         return np.array(self._t)
-
-    @property
-    def nu(self):
-        """Buffered nu, paper convention (N, 3)."""
-        return np.array(self._nu).reshape(-1, 3)
-
-    @property
-    def om(self):
-        """Buffered omega, paper convention (N, 3)."""
-        return np.array(self._om).reshape(-1, 3)
 
     def add(self, t, v_base, w_base):
         """Add an odometry twist (base_link) at stamp t; ValueError if not newer or non-finite."""
@@ -108,7 +98,7 @@ class TwistBuffer:
         if ts and t <= ts[-1]:
             raise ValueError(f'odometry stamp {t:.6f} not after the previous one '
                              f'{ts[-1]:.6f} (duplicate or out of order): dropped')
-        nu, om = dyn.paper_twist_floats(*self._to_camera(v, w))
+        nu, om = floats.paper_twist(*self._to_camera(v, w))
         if self.smoothing > 0 and ts and t - ts[-1] < 10 * self.smoothing:
             a = 1.0 - math.exp(-(t - ts[-1]) / self.smoothing)
             p, q = self._nu[-1], self._om[-1]
@@ -120,11 +110,6 @@ class TwistBuffer:
         ts.append(t)
         self._nu.append(nu)
         self._om.append(om)
-
-    @property
-    def last(self):
-        """Stamp of the newest sample (None if empty)."""
-        return self._t[-1] if self._t else None
 
     def at(self, t, hold=0.0):
         """(nu, omega) at stamp t, linearly interpolated; held up to ``hold`` past the end.
@@ -147,10 +132,8 @@ class TwistBuffer:
             return self._nu[0], self._om[0]
         t0, t1 = ts[i - 1], ts[i]
         s = (t - t0) / (t1 - t0)
-        r = 1.0 - s
-        a, b, c, d = self._nu[i - 1], self._nu[i], self._om[i - 1], self._om[i]
-        return ((r * a[0] + s * b[0], r * a[1] + s * b[1], r * a[2] + s * b[2]),
-                (r * c[0] + s * d[0], r * c[1] + s * d[1], r * c[2] + s * d[2]))
+        return (floats.lerp3(self._nu[i - 1], self._nu[i], s),
+                floats.lerp3(self._om[i - 1], self._om[i], s))
 
     def max_hole(self, t0, t1):
         """Longest time between consecutive samples that bracket [t0, t1] (inf if uncovered).
@@ -206,11 +189,15 @@ class ConvergenceMonitor:
 class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
-    def __init__(self, extrinsic=None, alpha=2000.0, max_substep=0.005, hysteresis=0.1,
+    def __init__(self, extrinsic=None, alpha=300.0, max_substep=0.034, hysteresis=0.1,
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
-                 alpha_final=0.0, alpha_info=0.5, gain_bucket=np.inf, odom_knots=False):
-        """Create an empty estimator; see the module docstring for the parameters."""
+                 alpha_final=5.0, alpha_info=0.3, gain_bucket=np.inf, odom_knots=False):
+        """Create an empty estimator; see the module docstring for the parameters.
+
+        The defaults are the estimator node's tuned ones: :mod:`active_sfm_lines.params`
+        reads them from this signature (the paper's simulation gains are in SimConfig).
+        """
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.obs = LineObserver(alpha, max_substep, hysteresis)
         self.alpha0 = self.obs.alpha
@@ -276,7 +263,7 @@ class Estimator:
 
     def _update_rows(self, rows, h1, t0, t1, alpha):
         """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
-        if np.any(rows[1:] < rows[:-1]):    # the observer works in the bank's row order
+        if np.any(rows[1:] < rows[:-1]):    # bank order: all rows are then the whole bank
             order = np.argsort(rows)
             rows, h1 = rows[order], h1[order]
         if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
@@ -298,19 +285,9 @@ class Estimator:
                 hk = hk / np.linalg.norm(hk, axis=-1, keepdims=True)
                 knots.append((tk, hk, self.twists.at_floats(tk)))
         knots.append((t1, h1, tw1))
-        if len(rows) == self.obs.n_lines:
-            obs = self.obs
-            obs.set_gains(alpha)
-        else:
-            obs = LineObserver(alpha, self.obs.max_substep, self.obs.hysteresis,
-                               self.obs.h_min, self.obs.chi_max)
-            obs.h_hat, obs.chi_ab = self.obs.h_hat[rows], self.obs.chi_ab[rows]
-            obs.k, obs.failed = self.obs.k[rows], self.obs.failed[rows]
+        sub = None if len(rows) == self.obs.n_lines else rows
         for (ta, ha, twa), (tb_, hb, twb) in zip(knots[:-1], knots[1:]):
-            obs.update(ha, hb, twa, twb, tb_ - ta)
-        if obs is not self.obs:
-            self.obs.h_hat[rows], self.obs.chi_ab[rows] = obs.h_hat, obs.chi_ab
-            self.obs.k[rows], self.obs.failed[rows] = obs.k, obs.failed
+            self.obs.update(ha, hb, twa, twb, tb_ - ta, rows=sub, alpha=alpha)
         return True
 
     def add_normals(self, t, ids, h):
@@ -376,30 +353,27 @@ class Estimator:
             self.t_last[rows[known]] = t
         new = ~known
         if np.any(new):
-            self.obs.add(h[new], initial_chi(h[new], self.initial_depth))
+            self.obs.add_lines(h[new], initial_chi(h[new], self.initial_depth))
             self.ids = np.concatenate([self.ids, ids[new]])
             self.h_last = np.vstack([self.h_last, h[new]])
             self.t_last = np.concatenate([self.t_last, np.full(int(new.sum()), t)])
             self.info = np.concatenate([self.info, np.zeros(int(new.sum()))])
             rows[new] = np.arange(len(self.ids) - int(new.sum()), len(self.ids))
-        d, l, h_hat = self.obs.estimate()
-        chi = self.obs.chi()
         try:
             nu, _ = self.twists.at_floats(t, self.odom_hold)
         except ValueError:
             nu = (0.0, 0.0, 0.0)
-        sig = np.array(kernels.eigenvalues(nu, h_hat[rows].tolist(),
-                                           self.obs.k[rows].tolist())).reshape(-1, 2)
+        est = self.obs.estimates(rows, nu)
+        sig = est.sigma2
         integrated = known & ~reset
         self.info[rows[integrated]] += sig[integrated, 0] * dt_known[integrated[known]]
-        conv = self.monitor.update(t, ids, chi[rows])
-        return {'ids': ids.astype(np.uint32), 'd': d[rows], 'l': l[rows], 'h': h_hat[rows],
-                'chi': chi[rows], 'innovation': np.linalg.norm(h - h_hat[rows], axis=-1),
+        conv = self.monitor.update(t, ids, est.chi)
+        return {'ids': ids.astype(np.uint32), 'd': est.d, 'l': est.l, 'h': est.h,
+                'chi': est.chi, 'innovation': np.linalg.norm(h - est.h, axis=-1),
                 'sigma2': sig, 'new': new, 'reset': reset, 'converged': conv,
-                'failed': self.obs.failed[rows].copy(),
-                'gain': gains_used}
+                'failed': est.failed, 'gain': gains_used}
 
     def _keep(self, keep):
-        self.obs.remove(keep)
+        self.obs.drop(np.flatnonzero(~keep))
         self.ids, self.h_last, self.t_last = self.ids[keep], self.h_last[keep], self.t_last[keep]
         self.info = self.info[keep]

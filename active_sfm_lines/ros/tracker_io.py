@@ -1,7 +1,8 @@
 """The line tracker's message handling, shared by the line_tracker node and the offline replay.
 
 ROS-free (message classes only, no rclpy): camera_info -> camera, image -> size and stamp
-checks, grey conversion, (re)initialisation, :meth:`tracker.LineTracker.update` and the
+checks, grey conversion, (re)initialisation,
+:meth:`~active_sfm_lines.vision.tracker.LineTracker.update` and the
 ``lines/normals`` cloud. Input to drop raises :class:`Dropped` (a ValueError with a kind, so
 the node can throttle each kind on its own); the node logs, the replay counts.
 """
@@ -10,7 +11,8 @@ import numpy as np
 from std_msgs.msg import Header
 
 from . import msgs
-from ..vision.tracker import check_camera, check_camera_image, LineTracker
+from ..vision.camera import Camera
+from ..vision.tracker import LineTracker
 
 
 class Dropped(ValueError):
@@ -43,8 +45,7 @@ class TrackerSession:
             if self.camera is not None and size == self.camera[2] \
                     and np.array_equal(K, self.camera[0]) and np.array_equal(D, self.camera[1]):
                 return 'unchanged'                               # the usual case
-            check_camera(K, D)
-            check_camera_image(K, (size[1], size[0]))
+            Camera(K, D, size)                                   # validates
         except ValueError as exc:
             raise Dropped('camera_info', str(exc)) from None
         state = 'new' if self.camera is None else 'changed'

@@ -2,7 +2,8 @@
 
 Subscribes ``lines/normals`` (PointCloud2) and ``odom`` (nav_msgs/Odometry, twist in
 base_link); publishes ``lines/estimates`` (PointCloud2, stamp and frame of the normals),
-``lines/markers`` and ``active_sfm/status``. All the work is done by
+``lines/markers`` and ``active_sfm/status`` (at most 10 Hz), and its summary on
+``/diagnostics`` (1 Hz). All the work is done by
 :class:`active_sfm_lines.estimator.Estimator`; see docs/nodes.md.
 """
 
@@ -13,31 +14,30 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from .common import (declare_extrinsic, declare_schema, NORMALS_QOS, OUT_QOS, result, run,
-                     SENSOR_QOS, warn_dropped)
+from .common import (declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result, run, SENSOR_QOS,
+                     warn_dropped)
 from .. import msgs
 from ... import params as schema
 from ...core.estimator import Estimator
+from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
 from ..estimator_io import handle_normals, handle_odom
 
-#: parameters that can be changed at run time, with their ranges
+#: parameters of the core that can be changed at run time, with their ranges
 RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}
 
 
 class EstimatorNode(Node):
 
+    NODE_NAME = 'estimator'
+
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
-        super().__init__('estimator', **kwargs)
-        ext = declare_extrinsic(self)
-        v = declare_schema(self, [p for p in schema.ESTIMATOR if p not in schema.EXTRINSIC])
-        v.update(declare_schema(self, schema.ESTIMATOR_NODE))
+        super().__init__(self.NODE_NAME, **kwargs)
+        v = declare_node(self, self.NODE_NAME)
         self.camera_frame, self.base_frame = v['camera_frame'], v['base_frame']
         self.half_length, self.aux_period = v['marker_half_length'], v['aux_period']
-        p = {q.name: v[q.name] for q in schema.ESTIMATOR_CORE}
-        max_substep, smoothing = p.pop('max_substep'), p.pop('odom_smoothing')
         self.t_aux = None
-        self.core = Estimator(ext, max_substep=max_substep, odom_smoothing=smoothing, **p)
+        self.core = Estimator(extrinsic(v), **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_est = self.create_publisher(PointCloud2, 'lines/estimates', OUT_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'lines/markers', OUT_QOS)
@@ -45,6 +45,9 @@ class EstimatorNode(Node):
         self.create_subscription(PointCloud2, 'lines/normals', self._on_normals, NORMALS_QOS)
         self.create_subscription(Odometry, 'odom', self._on_odom, SENSOR_QOS)
         self.dropped = 0
+        self.n_normals, self.n_reported, self.last_result = 0, 0, None
+        self.status_limit = StampThrottle()
+        self.diagnostics = NodeDiagnostics(self, 'line estimation', self._diagnostics, OUT_QOS)
         self.get_logger().info(f'estimator ready (alpha {self.core.alpha:g})')
 
     def _on_set(self, params):
@@ -85,18 +88,25 @@ class EstimatorNode(Node):
             self._drop('normals', exc)
             return
         self.pub_est.publish(est)        # first: the estimate's latency is what matters
-        if self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period):
+        self.n_normals, self.last_result = self.n_normals + 1, r
+        aux = self.t_aux is None or not (0 <= t - self.t_aux < self.aux_period)
+        # the per-line detail at most 10 Hz of stamps, and not more often than the markers
+        detail = self.status_limit.due(msg.header.stamp, self.aux_period)
+        if aux or detail:
             try:
-                markers = msgs.lines_to_markers(msg.header, r['ids'], r['d'], r['h'], r['l'],
-                                                'estimated', (0.1, 0.4, 1.0, 1.0),
-                                                half_length=self.half_length)
-                status = self._status(msg.header, r)
+                markers = (msgs.lines_to_markers(msg.header, r['ids'], r['d'], r['h'], r['l'],
+                                                 'estimated', (0.1, 0.4, 1.0, 1.0),
+                                                 half_length=self.half_length)
+                           if aux else None)
+                status = self._status(msg.header, r) if detail else None
             except ValueError as exc:
                 self._drop('normals (markers, status)', exc)
                 return
-            self.t_aux = t
-            self.pub_markers.publish(markers)
-            self.pub_status.publish(status)
+            if aux:
+                self.t_aux = t
+                self.pub_markers.publish(markers)
+            if detail:
+                self.pub_status.publish(status)
 
     def _status(self, header, r):
         per_line = []
@@ -115,9 +125,26 @@ class EstimatorNode(Node):
                                          'interval_resets': self.core.resets,
                                          'dropped_messages': self.dropped})
 
+    def _diagnostics(self):
+        """Summary for /diagnostics: WARN without normals since the last report."""
+        fresh, self.n_reported = self.n_normals - self.n_reported, self.n_normals
+        r = self.last_result
+        n = 0 if r is None else len(r['ids'])
+        conv = 0 if r is None else int(np.count_nonzero(r['converged']))
+        failed = 0 if r is None else int(np.count_nonzero(r['failed']))
+        values = {'lines': n, 'converged': conv, 'failed': failed,
+                  'normals_received': self.n_normals, 'dropped_messages': self.dropped,
+                  'interval_resets': self.core.resets, 'alpha': self.core.alpha}
+        if not fresh:
+            return WARN, ('no normals for a period' if self.n_normals
+                          else 'waiting for normals'), values
+        if failed:
+            return WARN, f'{failed} of {n} line(s) failed', values
+        return OK, f'estimating {n} line(s), {conv} converged', values
+
 
 def main(args=None):
-    run(EstimatorNode, args)
+    return run(EstimatorNode, args)
 
 
 if __name__ == '__main__':

@@ -4,12 +4,12 @@ Subscribes ``camera/image_raw`` (sensor-data QoS; mono8, bgr8, rgb8, mono16) and
 ``camera/camera_info``; publishes ``lines/normals`` (one point per tracked line, unit normal
 h in the camera optical frame and the persistent track id; header = the image's header,
 ``camera_frame`` if the image has no frame_id) and, with ``debug_image``, an annotated bgr8
-image (sites, segment, id) on ``lines/debug_image``.
+image (sites, segment, id) on ``lines/debug_image``; its summary on ``/diagnostics`` (1 Hz).
 
-The tracker (:class:`active_sfm_lines.tracker.LineTracker`) starts on the first image that
+The tracker (:class:`active_sfm_lines.vision.tracker.LineTracker`) starts on the first image that
 has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
-is set (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them (id i
-= i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
+is not empty (flat list x0 y0 x1 y1 per line, raw pixels), from the segments nearest to them
+(id i = i-th pair). Lost lines are re-acquired with their id; if every track is forgotten the
 tracker starts again with new ids (ids are never reused). A changed camera_info restarts it.
 
 Bad input is dropped with a throttled warning, never a crash: unsupported encodings, an
@@ -22,23 +22,26 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from .common import declare_schema, OUT_QOS, run, SENSOR_QOS, warn_dropped
+from .common import declare_node, OUT_QOS, run, SENSOR_QOS, warn_dropped
 from ... import params as schema
 from ...vision.tracker import TrackerParams
+from ..diagnostics import NodeDiagnostics, OK, WARN
 from ..tracker_io import Dropped, TrackerSession
 
 
 class LineTrackerNode(Node):
 
+    NODE_NAME = 'line_tracker'
+
     def __init__(self, **kwargs):
         """Create the node; ``kwargs`` go to rclpy.node.Node (e.g. parameter_overrides)."""
-        super().__init__('line_tracker', **kwargs)
-        v = declare_schema(self, schema.TRACKER)
+        super().__init__(self.NODE_NAME, **kwargs)
+        v = declare_node(self, self.NODE_NAME)
         self.camera_frame, self.n_lines, self.debug = (v['camera_frame'], v['n_lines'],
                                                        v['debug_image'])
-        ends = [] if v['endpoints'] is None else list(v['endpoints'])
-        if len(ends) % 4 or not np.all(np.isfinite(ends)):
-            raise ValueError(f'endpoints must hold 4 finite numbers per line, got {len(ends)}')
+        ends = v['endpoints']             # a multiple of 4 (the schema); empty: LSD
+        if not np.all(np.isfinite(ends)):
+            raise ValueError('endpoints must be finite numbers')
         self.endpoints = np.asarray(ends, float).reshape(-1, 2, 2) if len(ends) else None
         self.params = TrackerParams(**{p.name: v[p.name] for p in schema.TRACKER_TUNING})
         self.pub = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
@@ -49,6 +52,8 @@ class LineTrackerNode(Node):
         self.session = TrackerSession(self.params, self.n_lines, self.endpoints,
                                       self.camera_frame)
         self.n_published = 0
+        self.n_images, self.n_reported, self.n_tracked = 0, 0, 0
+        self.diagnostics = NodeDiagnostics(self, 'line tracking', self._diagnostics, OUT_QOS)
         self.get_logger().info('line_tracker ready: ' + (
             f'{len(self.endpoints)} line(s) from endpoints' if self.endpoints is not None
             else f'{self.n_lines} longest LSD line(s)'))
@@ -60,7 +65,7 @@ class LineTrackerNode(Node):
 
     @property
     def tracker(self):
-        """The running tracker.LineTracker, or None before initialisation."""
+        """The running vision.tracker.LineTracker, or None before initialisation."""
         return self.session.tracker
 
     def _on_info(self, msg):
@@ -71,6 +76,7 @@ class LineTrackerNode(Node):
             warn_dropped(self, 'camera_info', exc)
 
     def _on_image(self, msg):
+        self.n_images += 1
         try:
             header, gray, out, events, cloud = self.session.process(msg)
         except Dropped as exc:
@@ -86,11 +92,27 @@ class LineTrackerNode(Node):
                                    f'{events["initialised"]}')
         for i in out.reacquired_ids:
             self.get_logger().info(f'line {i} re-acquired')
+        self.n_tracked = len(out.ids)
         if cloud is not None:
             self.pub.publish(cloud)
             self.n_published += 1
         if self.pub_debug is not None:
             self.pub_debug.publish(self._debug_image(header, gray, out))
+
+    def _diagnostics(self):
+        """Summary for /diagnostics: WARN without camera_info, images or tracked lines."""
+        fresh, self.n_reported = self.n_images - self.n_reported, self.n_images
+        values = {'tracked_lines': self.n_tracked, 'images_received': self.n_images,
+                  'normals_published': self.n_published,
+                  'camera_info': self.session.camera is not None}
+        if not fresh:
+            return WARN, ('no images for a period' if self.n_images
+                          else 'waiting for images'), values
+        if self.session.camera is None:
+            return WARN, 'waiting for camera_info', values
+        if not self.n_tracked:
+            return WARN, 'no line tracked', values
+        return OK, f'tracking {self.n_tracked} line(s)', values
 
     def _debug_image(self, header, gray, out):
         """bgr8 image: inlier sites (green), segment (red) and id of each tracked line."""
@@ -111,7 +133,7 @@ class LineTrackerNode(Node):
 
 
 def main(args=None):
-    run(LineTrackerNode, args)
+    return run(LineTrackerNode, args)
 
 
 if __name__ == '__main__':
