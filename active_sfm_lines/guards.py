@@ -179,14 +179,19 @@ class DeferredSignals:
     """Within the block, SIGINT and SIGTERM set :attr:`signum` instead of raising.
 
     The code checks :attr:`signum` (or calls :meth:`check`) at points where stopping is
-    safe. Outside the main thread (signals cannot be handled there) it does nothing.
+    safe. With ``redeliver``, a signal caught in the block is handed to the handler that
+    was in place before, once the block is over: a critical section (closing and renaming
+    a bag, removing a temporary directory) finishes, then the interrupt happens as it would
+    have (KeyboardInterrupt, or an enclosing block's flag). Outside the main thread
+    (signals cannot be handled there) it does nothing.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self):
+    def __init__(self, redeliver=False):
         """Nothing caught yet."""
         self.signum = None
+        self.redeliver = redeliver
         self._old = None
 
     def _handler(self, signum, frame):
@@ -205,8 +210,14 @@ class DeferredSignals:
             raise KeyboardInterrupt(self.signum)
 
     def __exit__(self, exc_type, exc, tb):
-        """Restore the previous handlers."""
+        """Restore the previous handlers; with ``redeliver``, hand them the signal."""
         old, self._old = self._old, None
         for s, h in (old or {}).items():
             signal.signal(s, h)
+        if self.redeliver and old and self.signum is not None and exc_type is None:
+            h = old[self.signum]
+            if callable(h):
+                h(self.signum, None)
+            elif h == signal.SIG_DFL:
+                raise KeyboardInterrupt(self.signum)
         return False

@@ -187,3 +187,35 @@ def test_interrupted_repair_leaves_only_the_crashed_recording(tmp_path, monkeypa
     assert capsys.readouterr().err.splitlines() == [
         'active-sfm-lines bag repair: interrupted; nothing written']
     assert _files(tmp_path) == listing
+
+
+def test_ctrl_c_while_a_bag_is_closed_finishes_it_first(tmp_path, monkeypatch):
+    from active_sfm_lines.bags.bagio import BagWriter
+    from std_msgs.msg import String
+    orig = BagWriter._install
+
+    def install(self, built):
+        os.kill(os.getpid(), signal.SIGINT)        # Ctrl-C in the middle of the close
+        orig(self, built)
+    monkeypatch.setattr(BagWriter, '_install', install)
+    with pytest.raises(KeyboardInterrupt):
+        with BagWriter(tmp_path / 'b') as w:
+            w.write('chatter', 1, String(data='x'))
+    assert _files(tmp_path) == ['b/b.mcap', 'b/metadata.yaml']     # complete, no .partial
+    with BagReader(tmp_path / 'b') as rd:
+        assert rd.message_count == 1
+
+
+def test_ctrl_c_while_the_replay_output_is_renamed(sim_bag, tmp_path, monkeypatch, capsys):
+    from active_sfm_lines.bags import outputs
+    orig = os.rename
+
+    def rename(src, dst):
+        if str(dst) == str(tmp_path / 'o'):
+            os.kill(os.getpid(), signal.SIGINT)
+        orig(src, dst)
+    monkeypatch.setattr(outputs.os, 'rename', rename)
+    assert cli.main(['replay', str(sim_bag), '-o', str(tmp_path / 'o'), '--no-figures']) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        f'active-sfm-lines replay: interrupted; wrote {tmp_path / "o"}, nothing else']
+    assert sorted(os.listdir(tmp_path)) == ['o'] and (tmp_path / 'o' / 'summary.json').is_file()

@@ -266,11 +266,16 @@ def test_sigint_during_replay(moment, tmp_path, long_bag):
         rc, stdout, err = rp.finish()
     lines = _own_lines(err)
     assert rc == 130, err
-    assert len(lines) == 1 and re.fullmatch(
-        r'active-sfm-lines( replay)?: interrupted; (no output written|nothing written)',
-        lines[0]), err
+    m = re.fullmatch(r'active-sfm-lines( replay)?: interrupted; (no output written|nothing '
+                     r'written|wrote (\S+), nothing else)', lines[0]) if len(lines) == 1 else None
+    assert m, err
     assert 'Traceback' not in err and 'corrupt' not in err and stdout == ''
-    assert not out.exists() and not (tmp_path / 's.json').exists()
+    # the output is there, complete, exactly when the line says so (Ctrl-C during its
+    # rename is held until the rename is done)
+    assert out.exists() == (m[3] == str(out))
+    if out.exists():
+        assert moment == 'outputs' and (out / 'summary.json').is_file()
+    assert not (tmp_path / 's.json').exists()
     assert _leftovers(tmp_path) == []
 
 

@@ -38,7 +38,7 @@ import shutil
 import tempfile
 import time
 
-from ..guards import interrupt_in
+from ..guards import DeferredSignals, interrupt_in
 from ..ros import msgtypes
 
 __all__ = [
@@ -251,33 +251,40 @@ class BagWriter:
             self.flush()
 
     def close(self):
-        """Finish the bag and move it to ``path``; on failure nothing is left behind."""
+        """Finish the bag and move it to ``path``; on failure nothing is left behind.
+
+        SIGINT/SIGTERM are held until the bag is installed and the temporary directory
+        removed (:class:`guards.DeferredSignals`), then delivered: an interrupt cannot
+        leave a half-renamed bag or an empty ``.partial`` directory.
+        """
         if self._writer is None:
             raise RuntimeError('BagWriter is not open')
         writer, self._writer = self._writer, None
         self._closed = True
-        try:
-            writer.close()
-            self._install(self._tmpdir / self.path.name)
-        except BaseException:
+        with DeferredSignals(redeliver=True):
             try:
-                writer.abort()
-            except Exception:
-                pass
-            self._remove_tmp()
-            raise
-        self._remove_tmp()
+                writer.close()
+                self._install(self._tmpdir / self.path.name)
+            except BaseException:
+                try:
+                    writer.abort()
+                except Exception:
+                    pass
+                raise
+            finally:
+                self._remove_tmp()
 
     def abort(self):
-        """Discard the bag being written (idempotent)."""
+        """Discard the bag being written (idempotent; signals held as in :meth:`close`)."""
         writer, self._writer = self._writer, None
         self._closed = True
-        if writer is not None:
-            try:
-                writer.abort()
-            except Exception:
-                pass
-        self._remove_tmp()
+        with DeferredSignals(redeliver=True):
+            if writer is not None:
+                try:
+                    writer.abort()
+                except Exception:
+                    pass
+            self._remove_tmp()
 
     def _install(self, built):
         path = self.path

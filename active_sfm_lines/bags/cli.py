@@ -17,6 +17,7 @@ killed (:mod:`.repair`).
 
 import os
 import sys
+import time
 
 from .. import guards
 from ..guards import UsageError
@@ -94,6 +95,7 @@ def cmd_replay(a):
         v = getattr(a, f'{role}_topic')
         if v:
             topics[role] = v
+    t0 = time.time_ns()
     try:
         s = replay(a.bag, out, params_files=a.params_file or (), overwrite=a.overwrite,
                    remap=_remaps(a.remap), topics=topics, input_kind=a.input,
@@ -102,10 +104,15 @@ def cmd_replay(a):
                    overrides=a.param,
                    figures=not a.no_figures,
                    storage=a.storage, progress=progress)
-    except KeyboardInterrupt:
-        print(('\n' if progress else '') + 'active-sfm-lines replay: interrupted; no output '
-              'written', file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        try:      # interrupted once the output was in place (the install is not cut short)
+            done = os.stat(os.path.join(out, 'summary.json')).st_mtime_ns >= t0 - 10 ** 7
+        except OSError:
+            done = False
+        print(('\n' if progress else '') + 'active-sfm-lines replay: interrupted; '
+              + (f'wrote {os.path.abspath(out)}, nothing else' if done else
+                 'no output written'), file=sys.stderr)
+        return 128 + guards.signal_of(exc)
     a.written.append(s['output'])
     print(s.pop('table'))
     for ln in s['lines']:

@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from ..core import metrics
+from ..guards import DeferredSignals
 from .bagio import BagExistsError, BagWriter
 
 #: The estimates topic of the output bag and its type.
@@ -160,22 +161,25 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
         table = format_table(summary)
         (tmp / 'summary.md').write_text(table + '\n')
         (tmp / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-        old = None
-        if out.exists():
-            check_output(out, overwrite)
-            old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
-                                        dir=out.parent))
-            os.rename(out, old / 'replaced')
-        try:
-            os.rename(tmp, out)
-        except BaseException:
-            if old is not None:
-                os.rename(old / 'replaced', out)
-            raise
-        finally:
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+        # the install holds SIGINT/SIGTERM until done: no half-replaced output, no leftover
+        with DeferredSignals(redeliver=True):
+            old = None
+            if out.exists():
+                check_output(out, overwrite)
+                old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
+                                            dir=out.parent))
+                os.rename(out, old / 'replaced')
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                if old is not None:
+                    os.rename(old / 'replaced', out)
+                raise
+            finally:
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        with DeferredSignals(redeliver=True):
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     return table
