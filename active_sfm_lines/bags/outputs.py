@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from ..core import metrics
+from ..guards import DeferredSignals
 from .bagio import BagExistsError, BagWriter
 
 #: The estimates topic of the output bag and its type.
@@ -103,7 +104,7 @@ def summarize(res, series):
             entry['truth_id'] = res.id_map.get(i)
         lines.append(entry)
     speed = res.bag_duration / res.wall if res.wall > 0 else None
-    out = {'lines': lines, 'input': res.input, 'messages': res.counts,
+    out = {'lines': lines, 'method': res.method, 'input': res.input, 'messages': res.counts,
            'estimates': len(res.est), 'dropped': res.dropped, 'drop_reasons': res.reasons,
            'bag_duration': res.bag_duration, 'replay_wall_time': res.wall,
            'speed': speed, 'ground_truth': bool(res.truth)}
@@ -137,10 +138,11 @@ def check_output(out, overwrite):
                              'output (no summary.json); not replacing it')
 
 
-def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
+def write(out, overwrite, res, series, summary, storage='mcap', figures=True, extra=None):
     """Write the estimates bag, one CSV per line, figures and the summary into ``out``.
 
     Returns the summary table (markdown). ``summary['files']`` lists what was written.
+    ``extra``: optional ``f(directory) -> [file names]`` writing more files (``--compare``).
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial', dir=out.parent))
@@ -167,26 +169,31 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
         if figures:
             from ..figures import replay_figures
             files += replay_figures(res, series, str(tmp))
+        if extra is not None:
+            files += extra(tmp)
         summary['files'] = files + ['summary.md', 'summary.json']
         table = format_table(summary)
         (tmp / 'summary.md').write_text(table + '\n')
         (tmp / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-        old = None
-        if out.exists():
-            check_output(out, overwrite)
-            old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
-                                        dir=out.parent))
-            os.rename(out, old / 'replaced')
-        try:
-            os.rename(tmp, out)
-        except BaseException:
-            if old is not None:
-                os.rename(old / 'replaced', out)
-            raise
-        finally:
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+        # the install holds SIGINT/SIGTERM until done: no half-replaced output, no leftover
+        with DeferredSignals(redeliver=True):
+            old = None
+            if out.exists():
+                check_output(out, overwrite)
+                old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
+                                            dir=out.parent))
+                os.rename(out, old / 'replaced')
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                if old is not None:
+                    os.rename(old / 'replaced', out)
+                raise
+            finally:
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        with DeferredSignals(redeliver=True):
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     return table

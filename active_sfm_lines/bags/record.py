@@ -9,19 +9,22 @@
 * :func:`record_sim`: a seeded simulated run (:class:`~active_sfm_lines.sim.world.SimWorld`)
   written straight to a bag without DDS (odom, lines/normals or camera images,
   ground_truth/lines), for tests and benchmarks of the replay.
+* :func:`record_passive`: the passive runs of the line-filter acceptance
+  (:func:`sim.passive.passive_run`: straight drive, arc, rotation in place, slow creep)
+  written the same way.
 """
 
-import signal
 import time
 
 import numpy as np
 
+from ..guards import DeferredSignals
 from ..ros import msgs
 from ..ros.nodes.recorder import BagRecorder
-from .bagio import BagWriter
+from .bagio import BagWriter, FLUSH_PERIOD
 
-__all__ = ['BagRecorder', 'record', 'record_demo', 'record_sim', 'DEMO_TOPICS', 'demo_topics',
-           'DEFAULT_TOPICS', 'parse_topics']
+__all__ = ['BagRecorder', 'Recorded', 'record', 'record_demo', 'record_sim', 'record_passive',
+           'DEMO_TOPICS', 'demo_topics', 'DEFAULT_TOPICS', 'parse_topics']
 
 #: Topics of the closed-loop demo and their types (the interface of docs/nodes.md).
 #: ``lines/normals`` is subscribed before ``odom``, as the estimator node does: in the demo's
@@ -63,16 +66,25 @@ def parse_topics(items):
     return out
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt(f'signal {signum}')
+class Recorded(dict):
+    """``{topic: message count}`` of a recording; :attr:`signum`: the signal that stopped it.
+
+    ``signum`` is None when the recording ended by itself (duration, message count).
+    """
+
+    signum = None
 
 
 def record(path, topics=None, storage='mcap', duration=None, overwrite=False, args=None,
-           max_messages=None, on_ready=None):
+           max_messages=None, on_ready=None, flush_period=FLUSH_PERIOD):
     """Record ``topics`` (default :data:`DEFAULT_TOPICS`) until ``duration`` s or SIGINT/TERM.
 
-    Stopping with Ctrl-C (or SIGTERM) finishes the bag normally, like ``ros2 bag record``; an
-    error while recording discards it. Returns ``{topic: message count}``.
+    Stopping with Ctrl-C (or SIGTERM) finishes the bag normally, like ``ros2 bag record``
+    (a second signal does not cut the finishing short); a signal before the recording
+    started, or an error while recording, discards it. Every message is in the file at
+    most ``flush_period`` s (+0.1 s) after it arrived (:meth:`BagWriter.flush`), so a
+    recorder killed outright loses only about that much: ``active-sfm-lines bag repair``
+    recovers the rest. Returns a :class:`Recorded` ``{topic: message count}``.
     :param args: ROS arguments for rclpy.init (e.g. ``['--ros-args', '-r', '__ns:=/robot']``).
     """
     import rclpy
@@ -81,32 +93,35 @@ def record(path, topics=None, storage='mcap', duration=None, overwrite=False, ar
 
     topics = DEFAULT_TOPICS if topics is None else topics
     ctx = rclpy.Context()
-    rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
-    executor = SingleThreadedExecutor(context=ctx)
-    try:
-        with BagWriter(path, storage=storage, overwrite=overwrite) as w:
-            node = BagRecorder(w, topics, context=ctx)
-            executor.add_node(node)
-            if on_ready is not None:
-                on_ready(node)
-            t0 = time.monotonic()
-            try:
-                while ctx.ok() and (duration is None or time.monotonic() - t0 < duration):
+    executor = None
+    # signals only set a flag, checked between two spins: never raised inside a callback
+    # writing a message (which could leave a chunk inconsistent) or inside close()
+    with DeferredSignals() as sig:
+        rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            executor = SingleThreadedExecutor(context=ctx)
+            with BagWriter(path, storage=storage, overwrite=overwrite,
+                           flush_period=flush_period) as w:
+                node = BagRecorder(w, topics, context=ctx)
+                executor.add_node(node)
+                if on_ready is not None:
+                    on_ready(node)
+                sig.check()             # stopped before recording started: nothing kept
+                t0 = time.monotonic()
+                while ctx.ok() and sig.signum is None and (
+                        duration is None or time.monotonic() - t0 < duration):
                     executor.spin_once(timeout_sec=0.05)
                     if max_messages is not None and sum(node.counts.values()) >= max_messages:
                         break
-            except KeyboardInterrupt:
-                pass   # a normal stop: the bag is finished below
-            counts = dict(node.counts)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+                counts = Recorded(node.counts)
+                counts.signum = sig.signum
+        finally:
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
     return counts
 
 
@@ -123,7 +138,7 @@ def record_demo(path, duration=10.0, storage='mcap', overwrite=False, topics=Non
         holder['node'] = BagRecorder(w, topics or DEMO_TOPICS, context=ctx)
         return holder['node']
     extra = tuple(loop_kw.pop('extra_nodes', ()))
-    with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+    with BagWriter(path, storage=storage, overwrite=overwrite, flush_period=FLUSH_PERIOD) as w:
         rec = run_loop(duration, extra_nodes=(make,) + extra, **loop_kw)
         counts = dict(holder['node'].counts)
     return rec, counts
@@ -229,3 +244,61 @@ def record_sim(path, duration=5.0, n_lines=3, seed=0, storage='mcap', overwrite=
                 put('lines/normals', ns, msgs.normals_to_cloud(header, ids, h))
             put('ground_truth/lines', ns, msgs.estimates_to_cloud(header, ids_t, d, h_t, l))
     return counts
+
+
+def record_passive(path, motion='straight', duration=12.0, seed=0, odom_noise=0.0,
+                   normal_noise=0.0, storage='mcap', overwrite=False, odom_rate=50.0,
+                   normals_rate=30.0, camera_frame='camera_optical_frame'):
+    """Write a passive run (:func:`sim.passive.passive_run`) into a bag; return the counts.
+
+    ``motion``: a name of :data:`sim.passive.MOTIONS`. Topics ``odom``, ``lines/normals``
+    and ``ground_truth/lines`` as :func:`record_sim` writes them (stamps from 1.7e9 s, log
+    time = stamp, odometry first at equal stamps); the rotation in place has its camera
+    :data:`sim.passive.ROTATION_MOUNT` m ahead of the axis, so replay such a bag with
+    ``-p camera_xyz:=[0.25, 0.0, 0.3]`` (:func:`passive_params` gives the overrides).
+    """
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
+
+    from ..sim.passive import passive_run
+    run = passive_run(motion, duration=duration, seed=seed, odom_noise=odom_noise,
+                      normal_noise=normal_noise, odom_rate=odom_rate,
+                      normals_rate=normals_rate)
+    counts = {}
+    with BagWriter(path, storage=storage, overwrite=overwrite) as w:
+        for topic, typ in (('odom', 'nav_msgs/msg/Odometry'),
+                           ('lines/normals', 'sensor_msgs/msg/PointCloud2'),
+                           ('ground_truth/lines', 'sensor_msgs/msg/PointCloud2')):
+            w.add_topic(topic, typ)
+
+        def put(topic, ns, msg):
+            w.write(topic, ns, serialize_message(msg))
+            counts[topic] = counts.get(topic, 0) + 1
+
+        def stamp_of(t):
+            ns = T0_NS + int(round(t * 1e9))
+            return ns, Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        for kind, i in run.events:
+            if kind == 'odom':
+                ns, stamp = stamp_of(run.odom_t[i])
+                put('odom', ns, msgs.odom_msg(Header(stamp=stamp, frame_id='odom'),
+                                              'base_link', run.odom_pose[i], run.odom_v[i],
+                                              run.odom_w[i]))
+                continue
+            t, ids, h = run.normals[i]
+            _, ids_t, d, l, h_t = run.truth[i]
+            ns, stamp = stamp_of(t)
+            header = Header(stamp=stamp, frame_id=camera_frame)
+            put('lines/normals', ns, msgs.normals_to_cloud(header, ids, h))
+            put('ground_truth/lines', ns, msgs.estimates_to_cloud(header, ids_t, d, h_t, l))
+    return counts
+
+
+def passive_params(motion):
+    """Estimator overrides a passive bag needs: the camera mount of the rotation in place."""
+    from ..sim.passive import ROTATION_MOUNT
+    from ..core.extrinsic import Extrinsic
+    if motion != 'rotation':
+        return {}
+    return {'camera_xyz': [ROTATION_MOUNT, 0.0, float(Extrinsic().t[2])]}
