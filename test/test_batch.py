@@ -6,10 +6,11 @@ import pytest
 from active_sfm_lines.core import line_model as lm
 from active_sfm_lines.core.batch import fit_bag, fit_line, linear_line
 from active_sfm_lines.core.extrinsic import Extrinsic
-from active_sfm_lines.core.geometry import (binormalized_from_euclidean, line_error,
-                                            line_from_point_direction, se3_exp, transform_line)
+from active_sfm_lines.core.geometry import (binormalized_from_euclidean, line_error, se3_exp,
+                                            transform_line)
 from active_sfm_lines.core.simulation import perturb_normals
 from active_sfm_lines.sim.passive import passive_run
+from geometry_helpers import line_from_point_direction
 
 
 def _views(K=60, rng=None, line=None):
