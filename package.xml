@@ -25,6 +25,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <!-- not imported: `ros2 launch active_sfm_lines active_sfm_lines.launch.py` needs it -->
   <exec_depend>ros2launch</exec_depend>

@@ -41,6 +41,12 @@ controller:
     base_frame: base_link
     # required frame_id of normals and estimates (empty: any) [read-only]
     camera_frame: camera_optical_frame
+    # drop an input stamped more than this (s) ahead of the node clock (offline: of the other
+    # input's newest stamp) [0.001 .. 1e6]
+    max_future: 1.0
+    # a stamp (or, with use_sim_time, the clock) going back by more than this (s) starts
+    # over: buffers and tracks reset; smaller reorderings are dropped [0.001 .. 1e6]
+    max_backward: 1.0
     # camera optical frame origin in base_link (m), x y z [3 values, read-only]
     camera_xyz: [0.0, 0.0, 0.3]
     # camera optical frame orientation in base_link, roll pitch yaw (rad, fixed axes as in

@@ -103,7 +103,8 @@ def summarize(res, series):
     out = {'lines': lines, 'input': res.input, 'messages': res.counts,
            'estimates': len(res.est), 'dropped': res.dropped, 'drop_reasons': res.reasons,
            'bag_duration': res.bag_duration, 'replay_wall_time': res.wall,
-           'speed': speed, 'ground_truth': bool(res.truth)}
+           'speed': speed, 'ground_truth': bool(res.truth),
+           'time_resets': list(getattr(res, 'time_resets', []))}
     if res.tracker:
         out['tracker'] = res.tracker
     return out

@@ -36,7 +36,8 @@ from . import outputs
 from .bagio import BagError, BagReader
 from ..core.extrinsic import Extrinsic
 from ..core.estimator import Estimator
-from ..ros.estimator_io import handle_normals, handle_odom
+from ..core.timegate import TimeGate
+from ..ros.estimator_io import handle_normals, handle_odom, STREAMS
 from ..ros.paths import config_file
 
 __all__ = ['estimator_params', 'make_estimator', 'default_params_file', 'NodeCore',
@@ -98,8 +99,11 @@ def make_estimator(params):
 class NodeCore:
     """The estimator node's message handling, without rclpy: messages in, estimates out.
 
-    Calls the same :mod:`estimator_messages` functions as ``EstimatorNode``; rejected input
-    is counted (and the first reasons kept) instead of logged.
+    Calls the same :mod:`estimator_io` functions as ``EstimatorNode``, with the same time
+    rules (:class:`timegate.TimeGate`; offline there is no clock, so a future stamp is one
+    ahead of the other input's newest stamp); rejected input is counted (and the first
+    reasons kept) instead of logged, and so are the resets of time going back
+    (``gate.resets``, ``time_events``).
     """
 
     def __init__(self, params):
@@ -108,8 +112,18 @@ class NodeCore:
         self.core = make_estimator(params)
         self.camera_frame = params['camera_frame']
         self.base_frame = params['base_frame']
+        self.gate = TimeGate(STREAMS, params['max_future'], params['max_backward'])
         self.dropped = {'odometry': 0, 'normals': 0}
         self.reasons = {}
+        self.time_events = []          # one line per reset (time went back)
+
+    def _gated(self, handle, msg, frame):
+        n = self.gate.resets
+        try:
+            return handle(self.core, msg, frame, self.gate)
+        finally:
+            if self.gate.resets != n:
+                self.time_events.append(self.gate.last_event)
 
     def _drop(self, what, exc):
         self.dropped[what] += 1
@@ -118,7 +132,7 @@ class NodeCore:
     def on_odom(self, msg):
         """Handle a nav_msgs/Odometry; return (stamp, v, w) or None if dropped."""
         try:
-            return handle_odom(self.core, msg, self.base_frame)
+            return self._gated(handle_odom, msg, self.base_frame)
         except ValueError as exc:
             self._drop('odometry', exc)
             return None
@@ -126,7 +140,7 @@ class NodeCore:
     def on_normals(self, msg):
         """Handle a lines/normals PointCloud2; return (estimates cloud, t, result) or None."""
         try:
-            return handle_normals(self.core, msg, self.camera_frame)
+            return self._gated(handle_normals, msg, self.camera_frame)
         except ValueError as exc:
             self._drop('normals', exc)
             return None
@@ -152,6 +166,7 @@ class ReplayResult:
         self.wall = 0.0        # seconds spent in the replay loop
         self.bag_duration = 0.0
         self.id_map = {}       # image mode: tracker id -> ground-truth id
+        self.time_resets = []  # why the estimator was reset (time went back), in order
 
     def t_ref(self):
         """Time origin: the first ground-truth stamp, else the first estimate's stamp."""
@@ -293,6 +308,7 @@ def replay_bag(bag, params=None, remap=None, topics=None, input_kind='auto',
         res.wall = time.perf_counter() - t_start
         bar.close(n)
     res.dropped = dict(node.dropped)
+    res.time_resets = list(node.time_events)
     res.reasons.update(node.reasons)
     if tracker is not None:
         res.tracker = tracker.stats()

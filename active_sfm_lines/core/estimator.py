@@ -373,6 +373,17 @@ class Estimator:
                 'sigma2': sig, 'new': new, 'reset': reset, 'converged': conv,
                 'failed': est.failed, 'gain': gains_used}
 
+    def reset(self):
+        """Forget every track and the odometry buffer; parameters and counters are kept.
+
+        For time that went back (a bag played again, a simulated clock reset): the stamps
+        of the old time line mean nothing in the new one (see :mod:`.timegate`).
+        """
+        self._keep(np.zeros(len(self.ids), bool))
+        self.twists = TwistBuffer(self.extrinsic, self.twists.duration, self.twists.smoothing)
+        self.monitor.tracks.clear()
+        self.t_normals = None
+
     def _keep(self, keep):
         self.obs.drop(np.flatnonzero(~keep))
         self.ids, self.h_last, self.t_last = self.ids[keep], self.h_last[keep], self.t_last[keep]

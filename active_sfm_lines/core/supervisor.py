@@ -5,7 +5,11 @@ time; the core returns the planar base command u = (vx, vy, wz) (base_link) and 
 
 * ``waiting`` -- no (or stale) normals, estimates or odometry: zero. Inputs older than
   ``input_timeout`` (receive time) are stale; when they come back the motion restarts from
-  rest.
+  rest. The lines are those of the ids with fresh normals *and* fresh estimates: normals
+  and estimates are kept per id (the newest of each id, forgotten once stale), so a message
+  whose ids have no estimate (e.g. a second publisher on lines/normals with ids of its own)
+  neither starts nor stops a motion; it only counts once the estimator estimates those ids.
+  A receive time ahead of ``now`` (the clock went back) is stale too.
 * ``starting`` -- the law is singular at rest (J = 0 at nu = 0), so the base accelerates at
   ``accel_max`` along :meth:`control.ActiveLaw.informative_direction` up to ``start_speed``;
   then the law takes over with that velocity as its state.
@@ -14,8 +18,9 @@ time; the core returns the planar base command u = (vx, vy, wz) (base_link) and 
   (|(vx, vy)| <= ``speed_max``, |d(vx, vy)/dt| <= ``accel_max``); wz is the law's hold term,
   bounded by ``wz_max`` and rate-limited by ``wz_accel_max``.
 * ``converged`` (if ``stop_on_convergence``: every line's estimate is steady, see
-  :class:`estimator.ConvergenceMonitor`), ``done`` (after ``max_duration`` of motion):
-  zero, final.
+  :class:`estimator.ConvergenceMonitor`), ``done`` (after ``max_duration`` of motion: the
+  time spent starting or active, summed over the motions; waiting does not count): zero,
+  latched until :meth:`Controller.restart` (or, for ``done``, a larger ``max_duration``).
 
 Stops (waiting, converged, done, shutdown) are immediate zeros, not ramps: the acceleration
 limit applies to every non-zero command.
@@ -52,12 +57,13 @@ class Controller:
         self.set_params(wz_max=wz_max, wz_accel_max=wz_accel_max, start_speed=start_speed,
                         input_timeout=input_timeout, max_duration=max_duration)
         self.stop_on_convergence = bool(stop_on_convergence)
-        self.normals = self.estimates = None     # (t_receive, ids, array)
+        self.normals = {}                        # id -> (t_receive, h (3,))
+        self.estimates = {}                      # id -> (t_receive, chi (3,))
         self.t_odom = None
         self.state = 'waiting'
         self.u = np.zeros(3)
         self.t_prev = None
-        self.t_motion = None                     # time the motion started
+        self.motion_time = 0.0                   # time spent starting or active (s)
         self.converged = {}
         self.u_lin_dot = None
         self.direction = None
@@ -93,6 +99,20 @@ class Controller:
             self.law.set_gains(**law_kw)
         for name, v in kw.items():
             setattr(self, name, bool(v) if name == 'stop_on_convergence' else float(v))
+        if getattr(self, 'state', None) == 'done' and self.motion_time < self.max_duration:
+            self.state = 'waiting'           # a larger max_duration lets the motion go on
+
+    def restart(self):
+        """Leave a final state (done, converged): waiting, motion time and convergence reset.
+
+        Returns the state that was left. The next step with fresh inputs starts from rest.
+        """
+        left = self.state
+        self.stop('waiting')
+        self.motion_time = 0.0
+        self.monitor.tracks.clear()
+        self.converged = {}
+        return left
 
     @property
     def speed_max(self):
@@ -106,43 +126,58 @@ class Controller:
 
     # -- inputs ---------------------------------------------------------------------------
     def set_normals(self, now, ids, h):
-        """Latest measured normals (ids (N,), unit h (N, 3)) received at time ``now``."""
+        """Measured normals (ids (N,), unit h (N, 3)) received at time ``now``."""
         h = check_finite('normals', h).reshape(-1, 3)
-        self.normals = (float(now), np.asarray(ids).reshape(-1).astype(np.int64), h)
+        ids = np.asarray(ids).reshape(-1).astype(np.int64)
+        if len(ids) != len(h):
+            raise ValueError(f'{len(ids)} ids but {len(h)} normals')
+        now = float(now)
+        self.normals.update((i, (now, x)) for i, x in zip(ids.tolist(), h))
 
     def set_estimates(self, now, stamp, ids, chi):
-        """Latest chi estimates (N, 3) of ``ids``, received at ``now``, of stamp ``stamp``."""
+        """Chi estimates (N, 3) of ``ids``, received at ``now``, of stamp ``stamp``."""
         chi = check_finite('chi estimates', chi).reshape(-1, 3)
         ids = np.asarray(ids).reshape(-1).astype(np.int64)
-        self.estimates = (float(now), ids, chi)
+        if len(ids) != len(chi):
+            raise ValueError(f'{len(ids)} ids but {len(chi)} estimates')
+        now = float(now)
+        self.estimates.update((i, (now, x)) for i, x in zip(ids.tolist(), chi))
         conv = self.monitor.update(float(stamp), ids, chi)
-        self.converged = dict(zip(ids.tolist(), conv.tolist()))
+        self.converged.update(zip(ids.tolist(), conv.tolist()))
 
     def set_odom(self, now):
         """Odometry received at ``now`` (the law uses its own velocity state, see the docs)."""
         self.t_odom = float(now)
 
+    def _fresh(self, now, t):
+        """Return True if an input received at ``t`` is fresh at ``now`` (not old, not ahead)."""
+        return t is not None and -self.input_timeout <= now - t <= self.input_timeout
+
+    def _forget_stale(self, now):
+        for by_id in (self.normals, self.estimates):
+            for i in [i for i, (t, _) in by_id.items() if not self._fresh(now, t)]:
+                del by_id[i]
+        for i in [i for i in self.converged if i not in self.estimates]:
+            del self.converged[i]
+
     def stale(self, now):
         """Names of the inputs that are missing or older than input_timeout."""
         out = []
-        for name, t in (('normals', self.normals and self.normals[0]),
-                        ('estimates', self.estimates and self.estimates[0]),
-                        ('odom', self.t_odom)):
-            if t is None or now - t > self.input_timeout:
+        for name, by_id in (('normals', self.normals), ('estimates', self.estimates)):
+            if not any(self._fresh(now, t) for t, _ in by_id.values()):
                 out.append(name)
+        if not self._fresh(now, self.t_odom):
+            out.append('odom')
         return out
 
     # -- control --------------------------------------------------------------------------
     def _lines(self):
-        """Return h and chi of the ids present in both the normals and the estimates."""
-        _, ni, h = self.normals
-        _, ei, chi = self.estimates
-        pos = {int(i): j for j, i in enumerate(ei.tolist())}
-        sel = [(j, pos[int(i)]) for j, i in enumerate(ni.tolist()) if int(i) in pos]
-        if not sel:
+        """Return h and chi of the ids with (fresh) normals and estimates, by id."""
+        ids = sorted(set(self.normals) & set(self.estimates))
+        if not ids:
             return None, None, []
-        a, b = (np.array(x) for x in zip(*sel))
-        return h[a], chi[b], ni[a]
+        return (np.array([self.normals[i][1] for i in ids]),
+                np.array([self.estimates[i][1] for i in ids]), np.array(ids, np.int64))
 
     def stop(self, state='waiting'):
         """Zero the command and enter ``state`` (a later step restarts from rest if waiting)."""
@@ -158,10 +193,14 @@ class Controller:
         now = float(now)
         dt = 0.0 if self.t_prev is None else max(0.0, now - self.t_prev)
         self.t_prev = now
+        if self.state in ('starting', 'active'):
+            self.motion_time += dt              # the last period was spent moving
         if self.state in ('converged', 'done'):
             return {'u': self.stop(self.state), 'state': self.state, 'reason': 'final'}
-        if self.t_motion is not None and now - self.t_motion > self.max_duration:
-            return {'u': self.stop('done'), 'state': 'done', 'reason': 'max_duration'}
+        if self.motion_time > self.max_duration:
+            return {'u': self.stop('done'), 'state': 'done',
+                    'reason': f'max_duration: {self.motion_time:.2f} s of motion'}
+        self._forget_stale(now)
         stale = self.stale(now)
         if stale:
             return {'u': self.stop('waiting'), 'state': 'waiting',
@@ -176,8 +215,6 @@ class Controller:
         if self.state == 'waiting':
             self.state = 'starting'
             self.direction = self.law.informative_direction(h)
-            if self.t_motion is None:
-                self.t_motion = now
         if self.state == 'starting':
             speed = min(self.start_speed, np.linalg.norm(self.u[:2]) + self.accel_max * dt)
             self.u = np.array([*(speed * self.direction), 0.0])

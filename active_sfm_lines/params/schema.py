@@ -21,6 +21,7 @@ import math
 from ..core.estimator import Estimator
 from ..core.extrinsic import Extrinsic
 from ..core.supervisor import Controller
+from ..core.timegate import TimeGate
 from ..sim.world import SimCamera, DEFAULT_K, SimWorld
 from ..vision.tracker import TrackerParams
 
@@ -111,6 +112,19 @@ EXTRINSIC = (
 )
 
 # --------------------------------------------------------------------------------------------
+# Time rules of the inputs (core/timegate.py), estimator and controller
+# --------------------------------------------------------------------------------------------
+
+TIME_GATE = (
+    Param('max_future', _arg(TimeGate, 'max_future'),
+          'drop an input stamped more than this (s) ahead of the node clock (offline: of '
+          "the other input's newest stamp)", 1e-3, 1e6),
+    Param('max_backward', _arg(TimeGate, 'max_backward'),
+          'a stamp (or, with use_sim_time, the clock) going back by more than this (s) '
+          'starts over: buffers and tracks reset; smaller reorderings are dropped', 1e-3, 1e6),
+)
+
+# --------------------------------------------------------------------------------------------
 # estimator
 # --------------------------------------------------------------------------------------------
 
@@ -152,7 +166,7 @@ ESTIMATOR = ESTIMATOR_CORE + (
     Param('aux_period', 0.1, 'publish lines/markers and active_sfm/status at most once per '
           'this stamp interval (s); 0 = markers with every estimate (the status never more '
           'often than 0.1 s)', 0.0, 10.0),
-) + EXTRINSIC
+) + TIME_GATE + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
 # controller
@@ -196,7 +210,7 @@ CONTROLLER = (
           'child_frame_id of odom (empty: any)', read_only=True),
     Param('camera_frame', CAMERA_FRAME,
           'required frame_id of normals and estimates (empty: any)', read_only=True),
-) + EXTRINSIC
+) + TIME_GATE + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
 # sim_base

@@ -6,6 +6,8 @@ import sys
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -141,6 +143,42 @@ def warn_dropped(node, what, exc):
     if key not in loggers:
         loggers[key] = node.get_logger().get_child(key)
     loggers[key].warn(f'{what} dropped: {exc}', throttle_duration_sec=2.0)
+
+
+def clock_seconds(node):
+    """Return the node clock in seconds, or None while a simulated clock has not started.
+
+    The reference of the future-stamp rule (:mod:`...core.timegate`): under
+    ``use_sim_time`` before the first /clock message the ROS time is 0, which says nothing.
+    """
+    ns = node.get_clock().now().nanoseconds
+    return ns * 1e-9 if ns > 0 else None
+
+
+class TimeJumps:
+    """Calls ``on_back(now)`` when the node clock jumps back (use_sim_time: /clock restarted).
+
+    rclpy's jump callback on the node clock, for any backward jump of more than 1 ms; the
+    handler decides with the gate's ``max_backward`` whether a reset is due (so that the
+    parameter can change at run time). :meth:`log_reset` writes the one line of a reset.
+    """
+
+    def __init__(self, node, gate, on_back):
+        """Register the callback on ``node``'s clock; ``gate``: its TimeGate."""
+        self.node, self.gate, self.on_back = node, gate, on_back
+        threshold = JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-10 ** 6),
+                                  on_clock_change=False)
+        self.handle = node.get_clock().create_jump_callback(threshold,
+                                                            post_callback=self._jumped)
+
+    def _jumped(self, jump):
+        now = self.node.get_clock().now().nanoseconds * 1e-9
+        self.on_back(now)
+
+    def log_reset(self, what):
+        """Log the gate's last reset once (a warning: time went back, state dropped)."""
+        self.node.get_logger().warn(f'{self.gate.last_event}: {what} reset (buffers and '
+                                    f'tracks dropped; reset {self.gate.resets})')
 
 
 def result(ok, reason=''):

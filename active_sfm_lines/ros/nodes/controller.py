@@ -5,6 +5,11 @@ Subscribes ``lines/normals``, ``lines/estimates`` and ``odom``; at ``control_rat
 ``active_sfm/status``, and its summary on ``/diagnostics`` (1 Hz).
 The law, the limits and the timeouts are in :class:`active_sfm_lines.controller.Controller`;
 see docs/nodes.md. Publishes a zero command on shutdown.
+
+A final state (``done`` after ``max_duration`` s of motion, ``converged``) is logged once and
+stays in the status until the service ``~/restart`` (std_srvs/Trigger) or, for ``done``, a
+``max_duration`` set above the motion time so far. Inputs stamped more than ``max_future``
+ahead of the node clock are dropped (:mod:`...core.timegate`).
 """
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -15,11 +20,14 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
+from std_srvs.srv import Trigger
 
-from .common import declare_node, extrinsic, OUT_QOS, result, run, SENSOR_QOS, warn_dropped
+from .common import (clock_seconds, declare_node, extrinsic, OUT_QOS, result, run, SENSOR_QOS,
+                     TimeJumps, warn_dropped)
 from .. import msgs
 from ... import params as schema
 from ...core.supervisor import Controller
+from ...core.timegate import TimeGate
 from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
 
 #: parameters of the core that can be changed at run time
@@ -49,6 +57,10 @@ class ControllerNode(Node):
         self.period = 1.0 / rate
         self.timer = self.create_timer(self.period, self._on_timer)
         self.last_out, self.status_limit = None, StampThrottle()
+        self.gate = TimeGate(('normals', 'estimates', 'odometry'), v['max_future'],
+                             v['max_backward'])
+        self.time_jumps = TimeJumps(self, self.gate, self._on_clock_back)
+        self.create_service(Trigger, '~/restart', self._on_restart)
         self.diagnostics = NodeDiagnostics(self, 'control', self._diagnostics, OUT_QOS)
         self.get_logger().info(f'controller ready at {rate:g} Hz')
 
@@ -64,13 +76,39 @@ class ControllerNode(Node):
                                                       prm.value, 'controller')
                 except ValueError as exc:
                     return result(False, str(exc))
+        gate = {p.name: float(p.value) for p in params
+                if p.name in ('max_future', 'max_backward')}
+        state = self.core.state
         try:
+            self.gate.set_params(**gate)
             self.core.set_params(**kw)
         except ValueError as exc:
             return result(False, str(exc))
         if kw:
             self.get_logger().info(f'parameters changed: {kw}')
+        if state == 'done' and self.core.state != 'done':
+            self.get_logger().info(f'done left: max_duration {self.core.max_duration:g} s, '
+                                   f'{self.core.motion_time:.2f} s of motion so far')
         return result(True)
+
+    def _on_restart(self, request, response):
+        left = self.core.restart()
+        response.success = True
+        response.message = f'restarted (was {left})'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_clock_back(self, now):
+        if self.gate.clock_jumped(now):
+            self.gate.reset()
+            self.time_jumps.log_reset('controller inputs')
+
+    def _gate(self, stream, msg):
+        """Apply the time rules to a message's stamp (FutureStamp: drop it)."""
+        t = msgs.stamp_to_sec(msg.header.stamp)
+        if self.gate.check(stream, t, clock_seconds(self)):
+            self.gate.reset()
+        self.gate.accepted(stream, t)
 
     def _drop(self, what, exc):
         warn_dropped(self, what, exc)
@@ -83,6 +121,7 @@ class ControllerNode(Node):
         try:
             self._check_frame(msg)
             ids, h = msgs.cloud_to_normals(msg)
+            self._gate('normals', msg)
             self.core.set_normals(self._now(), ids, h)
         except ValueError as exc:
             self._drop('normals', exc)
@@ -91,6 +130,7 @@ class ControllerNode(Node):
         try:
             self._check_frame(msg)
             ids, d, _, l = msgs.cloud_to_estimates(msg)
+            self._gate('estimates', msg)
             self.core.set_estimates(self._now(), msgs.stamp_to_sec(msg.header.stamp), ids,
                                     d / l[:, None])
         except ValueError as exc:
@@ -102,6 +142,7 @@ class ControllerNode(Node):
                 raise ValueError(f"child_frame_id '{msg.child_frame_id}' is not "
                                  f"'{self.base_frame}'")
             msgs.odom_twist(msg)        # validates
+            self._gate('odometry', msg)
             self.core.set_odom(self._now())
         except ValueError as exc:
             self._drop('odometry', exc)
@@ -111,6 +152,7 @@ class ControllerNode(Node):
         self.pub_cmd.publish(msgs.twist_msg(u, self.stamped, header))
 
     def _on_timer(self):
+        before = self.core.state
         try:
             out = self.core.step(self._now())
         except ValueError as exc:
@@ -119,12 +161,16 @@ class ControllerNode(Node):
             self.core.stop('waiting')
         self.publish(out['u'])
         self.last_out = out
+        if out['state'] in ('done', 'converged') and before != out['state']:
+            self.get_logger().info(
+                f"{out['state']} ({out['reason']}): zero command until ~/restart"
+                + (' or a larger max_duration' if out['state'] == 'done' else ''))
         # the status of the step, stamped with the step's time (node clock), at most 10 Hz
         stamp = self.get_clock().now().to_msg()
         if not self.status_limit.due(stamp):
             return
         vals = {'state': out['state'], 'reason': out['reason'],
-                'cmd': np.asarray(out['u']).tolist()}
+                'cmd': np.asarray(out['u']).tolist(), 'motion_time': self.core.motion_time}
         if 'sigma2' in out:
             vals['sigma2'] = np.asarray(out['sigma2']).tolist()
         lvl = DiagnosticStatus.OK if out['state'] != 'waiting' else DiagnosticStatus.WARN

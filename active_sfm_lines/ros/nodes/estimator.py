@@ -14,13 +14,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from .common import (declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result, run, SENSOR_QOS,
-                     warn_dropped)
+from .common import (clock_seconds, declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result,
+                     run, SENSOR_QOS, TimeJumps, warn_dropped)
 from .. import msgs
 from ... import params as schema
 from ...core.estimator import Estimator
+from ...core.timegate import TimeGate
 from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
-from ..estimator_io import handle_normals, handle_odom
+from ..estimator_io import handle_clock_jump, handle_normals, handle_odom, STREAMS
 
 #: parameters of the core that can be changed at run time, with their ranges
 RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}
@@ -38,6 +39,8 @@ class EstimatorNode(Node):
         self.half_length, self.aux_period = v['marker_half_length'], v['aux_period']
         self.t_aux = None
         self.core = Estimator(extrinsic(v), **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
+        self.gate = TimeGate(STREAMS, v['max_future'], v['max_backward'])
+        self.time_jumps = TimeJumps(self, self.gate, self._on_clock_back)
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_est = self.create_publisher(PointCloud2, 'lines/estimates', OUT_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'lines/markers', OUT_QOS)
@@ -60,7 +63,10 @@ class EstimatorNode(Node):
                     return result(False, 'marker_half_length must be > 0')
             elif prm.name == 'aux_period':
                 self.aux_period = float(prm.value)
+        gate = {p.name: float(p.value) for p in params
+                if p.name in ('max_future', 'max_backward')}
         try:
+            self.gate.set_params(**gate)
             self.core.set_params(**kw)
         except ValueError as exc:
             return result(False, str(exc))
@@ -75,15 +81,27 @@ class EstimatorNode(Node):
         self.dropped += 1
         warn_dropped(self, what, exc)
 
+    def _on_clock_back(self, now):
+        if handle_clock_jump(self.core, self.gate, now):
+            self.time_jumps.log_reset('estimator')
+
+    def _gated(self, handle, msg, frame):
+        n = self.gate.resets
+        try:
+            return handle(self.core, msg, frame, self.gate, clock_seconds(self))
+        finally:
+            if self.gate.resets != n:
+                self.time_jumps.log_reset('estimator')
+
     def _on_odom(self, msg):
         try:
-            handle_odom(self.core, msg, self.base_frame)
+            self._gated(handle_odom, msg, self.base_frame)
         except ValueError as exc:
             self._drop('odometry', exc)
 
     def _on_normals(self, msg):
         try:
-            est, t, r = handle_normals(self.core, msg, self.camera_frame)
+            est, t, r = self._gated(handle_normals, msg, self.camera_frame)
         except ValueError as exc:
             self._drop('normals', exc)
             return
