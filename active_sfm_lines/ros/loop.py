@@ -5,6 +5,12 @@ the recorder subscribes to what an evaluation needs and matches estimates with t
 truth by stamp (the estimator copies the normals' stamp, sim_base publishes the truth with
 the same stamp). Used by ``active-sfm-lines demo`` and the closed-loop tests.
 
+Two clocks: ``clock='wall'`` spins for ``duration`` seconds of wall time (the real-time demo:
+how many messages get through, and in which order, depends on the machine's load, so two
+runs are never bit-identical); ``clock='sim'`` runs every node on simulated time stepped by
+:class:`stepping.Stepper` (each step settled before the next), so a run gives the same
+messages and the same numbers whatever the load (``demo --deterministic``, the tests).
+
 ``measurements='image'``: sim_base renders camera images instead of publishing normals and a
 line_tracker node turns them into ``lines/normals`` (sim_base -> line_tracker -> estimator ->
 controller -> sim_base). The tracker is initialised on the projected segment endpoints of
@@ -109,18 +115,25 @@ def _overrides(d):
 
 
 def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_config=True,
-             extra_nodes=(), on_spin=None, measurements='normals', tracker=None):
-    """Run the closed loop for ``duration`` seconds of wall time; return the Record.
+             extra_nodes=(), on_spin=None, measurements='normals', tracker=None, clock='wall',
+             max_step=0.05):
+    """Run the closed loop for ``duration`` seconds; return the Record.
+
+    ``clock``: 'wall' (``duration`` s of wall time, real-time timers) or 'sim' (``duration``
+    s of simulated time, every node with use_sim_time, /clock stepped from timer to timer,
+    at most ``max_step`` s at a time, by :class:`.stepping.Stepper`; deterministic).
 
     ``sim``, ``estimator``, ``controller``, ``tracker``: parameter overrides (dicts) on top
     of the YAML files in config/ (unless ``use_config`` is false). ``measurements``:
     'normals' (sim_base publishes them) or 'image' (sim_base renders images, a line_tracker
     node tracks them). ``extra_nodes``: callables
     ``f(context) -> Node`` added to the executor. ``on_spin(t, nodes)`` is called after
-    every spin_once with the elapsed time.
+    every spin_once (clock 'sim': every step) with the elapsed time.
     """
     if measurements not in ('normals', 'image'):
         raise ValueError(f"measurements must be 'normals' or 'image', got {measurements!r}")
+    if clock not in ('wall', 'sim'):
+        raise ValueError(f"clock must be 'wall' or 'sim', got {clock!r}")
     image = measurements == 'image'
     if image:
         sim = dict(sim or {}, measurements='image')
@@ -145,6 +158,17 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
                         'n_lines': len(ends)}, **(tracker or {}))
             nodes.append(LineTrackerNode(context=ctx, parameter_overrides=_overrides(trk)))
         nodes += [f(ctx) for f in extra_nodes]
+        if clock == 'sim':
+            from .stepping import Stepper
+            executor.shutdown()
+            stepper = Stepper(ctx, nodes, max_step=max_step)
+            executor = stepper.executor
+            stepper.run(duration, None if on_spin is None
+                        else (lambda t: on_spin(t, nodes)))
+            nodes[3].on_shutdown()
+            stepper.settle()
+            stepper.clock_node.destroy_node()
+            return rec.rec
         for n in nodes:
             executor.add_node(n)
         t_start = time.monotonic()
