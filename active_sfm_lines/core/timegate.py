@@ -10,12 +10,15 @@ consumer sees it:
   and while a simulated clock has not started, it is the newest stamp accepted on the
   *other* streams (none yet: no check).
 * **time went back**: a stamp more than ``max_backward`` seconds before the newest one
-  accepted on its own stream means time started over (a bag played again, a simulated
-  clock reset, a driver restarted): :meth:`check` returns True, the caller resets its
-  state (buffers and tracks) and :meth:`reset` the gate, and the message is taken as the
-  first of the new time line. A clock that jumps back (rclpy's jump callbacks under
-  ``use_sim_time``) is :meth:`clock_jumped`: a reset is due if the newest stamps are more
-  than ``max_backward`` ahead of the new time (not when the stamps already started over).
+  accepted on its own stream, confirmed by the next message (of any stream) being back
+  too, means time started over (a bag played again, a simulated clock reset, a driver
+  restarted): :meth:`check` returns True, the caller resets its state (buffers and tracks)
+  and :meth:`reset` the gate, and the message is taken as the first of the new time line.
+  The first such message is dropped (:class:`BackwardStamp`): a single stray old stamp
+  between good ones is an outlier, and must not wipe every track. A clock that jumps back
+  (rclpy's jump callbacks under ``use_sim_time``) is :meth:`clock_jumped`: a reset is due
+  at once if the newest stamps are more than ``max_backward`` ahead of the new time (not
+  when the stamps already started over).
 * anything else passes: a small reordering (a stamp not after the previous one, but within
   ``max_backward``) is left to the consumer, which drops it as before.
 
@@ -34,6 +37,10 @@ class FutureStamp(ValueError):
     """A stamp too far ahead of the reference: the message is dropped."""
 
 
+class BackwardStamp(ValueError):
+    """A stamp far behind its stream, not (yet) confirmed by the next one: dropped."""
+
+
 class TimeGate:
     """Future-stamp and time-went-back rules over named streams (see the module docstring)."""
 
@@ -44,6 +51,8 @@ class TimeGate:
         self.max_future = self.max_backward = None
         self.set_params(max_future=max_future, max_backward=max_backward)
         self.newest = dict.fromkeys(self.streams)
+        self.confirm = 2             # consecutive messages back in time that make a reset
+        self._back = 0               # consecutive messages back in time so far
         self.resets = 0              # time went back: resets asked for
         self.future = 0              # future stamps dropped
         self.last_event = None       # one line about the last reset
@@ -83,11 +92,17 @@ class TimeGate:
                               f'({ref:.6f}; max_future {self.max_future:g} s): dropped')
         prev = self.newest[stream]
         if prev is not None and prev - t > self.max_backward:
+            self._back += 1
+            what = (f'{stream} stamp {t:.6f} is {prev - t:.3f} s before the previous one '
+                    f'({prev:.6f}; max_backward {self.max_backward:g} s)')
+            if self._back < self.confirm:
+                raise BackwardStamp(f'{what}: dropped (time went back if the next message '
+                                    'confirms it)')
+            self._back = 0
             self.resets += 1
-            self.last_event = (f'{stream} stamp {t:.6f} is {prev - t:.3f} s before the '
-                               f'previous one ({prev:.6f}; max_backward '
-                               f'{self.max_backward:g} s): time went back')
+            self.last_event = f'{what}: time went back'
             return True
+        self._back = 0
         return False
 
     def accepted(self, stream, t):
@@ -111,3 +126,4 @@ class TimeGate:
     def reset(self):
         """Forget the newest stamps (after the consumer reset its state)."""
         self.newest = dict.fromkeys(self.streams)
+        self._back = 0

@@ -105,3 +105,20 @@ class BagPlayer(Node):
             self.pubs[topic].publish(bytes(data))
             self.counts[topic] += 1
         return dict(self.counts)
+
+    def run_stepped(self, stepper):
+        """Publish everything on simulated time, deterministically; return ``{topic: count}``.
+
+        ``stepper``: a :class:`~active_sfm_lines.ros.stepping.Stepper` that has this node
+        (create it with ``clock=False``: the stepper publishes /clock). Before each message
+        the clock is set to its log time, after it the stepper settles (every subscriber
+        handled it), so the nodes see the bag exactly in its order whatever the load. A bag
+        played twice sets the clock back at the start of the second play.
+        """
+        for topic, log_ns, data in self.reader.messages(list(self.topics), raw=True):
+            if log_ns != stepper.now_ns:
+                stepper.set_time(log_ns)
+            self.pubs[topic].publish(bytes(data))
+            self.counts[topic] += 1
+            stepper.settle()
+        return dict(self.counts)
