@@ -14,8 +14,11 @@ consumer sees it:
   too, means time started over (a bag played again, a simulated clock reset, a driver
   restarted): :meth:`check` returns True, the caller resets its state (buffers and tracks)
   and :meth:`reset` the gate, and the message is taken as the first of the new time line.
-  The first such message is dropped (:class:`BackwardStamp`): a single stray old stamp
-  between good ones is an outlier, and must not wipe every track. A clock that jumps back
+  The first such message is held back (:class:`BackwardStamp`: the consumer drops it for
+  now, the gate keeps its ``payload`` in :attr:`held`): a single stray old stamp between
+  good ones is an outlier, and must not wipe every track; once confirmed, the consumer
+  resets and feeds the held message first, so that nothing of the new time line is lost
+  (a bag played twice gives the same estimates twice). A clock that jumps back
   (rclpy's jump callbacks under ``use_sim_time``) is :meth:`clock_jumped`: a reset is due
   at once if the newest stamps are more than ``max_backward`` ahead of the new time (not
   when the stamps already started over).
@@ -53,6 +56,7 @@ class TimeGate:
         self.newest = dict.fromkeys(self.streams)
         self.confirm = 2             # consecutive messages back in time that make a reset
         self._back = 0               # consecutive messages back in time so far
+        self.held = None             # (stream, t, payload) of the first of them
         self.resets = 0              # time went back: resets asked for
         self.future = 0              # future stamps dropped
         self.last_event = None       # one line about the last reset
@@ -74,12 +78,15 @@ class TimeGate:
         others = [t for s, t in self.newest.items() if s != stream and t is not None]
         return max(others) if others else None
 
-    def check(self, stream, t, now=None):
+    def check(self, stream, t, now=None, payload=None):
         """Judge a message of ``stream`` stamped ``t``; True if time went back (reset due).
 
         ``now``: the node's clock (s), or None offline / before a simulated clock started.
         Raises :class:`FutureStamp` for a stamp more than ``max_future`` ahead of the
-        reference. A non-finite stamp passes (the consumer names it).
+        reference, :class:`BackwardStamp` for the first message back in time (``payload``
+        kept in :attr:`held` until the next message confirms or clears it). On True, the
+        held message (if any) is the first of the new time line. A non-finite stamp passes
+        (the consumer names it).
         """
         t = float(t)
         if not math.isfinite(t):
@@ -96,13 +103,15 @@ class TimeGate:
             what = (f'{stream} stamp {t:.6f} is {prev - t:.3f} s before the previous one '
                     f'({prev:.6f}; max_backward {self.max_backward:g} s)')
             if self._back < self.confirm:
-                raise BackwardStamp(f'{what}: dropped (time went back if the next message '
-                                    'confirms it)')
+                self.held = (stream, t, payload)
+                raise BackwardStamp(f'{what}: held back (time went back if the next message '
+                                    'confirms it, else dropped)')
             self._back = 0
             self.resets += 1
             self.last_event = f'{what}: time went back'
             return True
         self._back = 0
+        self.held = None
         return False
 
     def accepted(self, stream, t):
@@ -127,3 +136,4 @@ class TimeGate:
         """Forget the newest stamps (after the consumer reset its state)."""
         self.newest = dict.fromkeys(self.streams)
         self._back = 0
+        self.held = None

@@ -9,7 +9,9 @@ Time (:mod:`..core.timegate`): with a ``gate``, a stamp more than ``max_future``
 ``now`` (the node's clock; None offline: the other input's newest stamp) is dropped before
 the estimator sees it, and a stamp more than ``max_backward`` before its input's newest one
 resets the estimator (buffers and tracks) and is then taken as the first of the new time
-line; ``gate.resets`` counts the resets and ``gate.last_event`` says why (for one log line).
+line (confirmed by the next message; the first one is held back meanwhile and fed first
+after the reset); ``gate.resets`` counts the resets and ``gate.last_event`` says why (for one
+log line).
 """
 
 from . import msgs
@@ -19,11 +21,24 @@ ODOMETRY, NORMALS = 'odometry', 'normals'
 STREAMS = (ODOMETRY, NORMALS)
 
 
-def _gate(core, gate, stream, t, now):
-    """Apply the time rules; reset ``core`` if time went back. FutureStamp: drop."""
-    if gate is not None and gate.check(stream, t, now):
-        core.reset()
-        gate.reset()
+def _gate(core, gate, stream, t, now, payload):
+    """Apply the time rules; reset ``core`` if time went back. ValueError: drop (for now).
+
+    On a reset, the message held back by the gate (the first one back in time) is fed to
+    the new core first, so the new time line starts with it, as if nothing had happened.
+    """
+    if gate is None or not gate.check(stream, t, now, payload):
+        return
+    held = gate.held
+    core.reset()
+    gate.reset()
+    if held is not None:
+        h_stream, h_t, h_payload = held
+        try:
+            (core.add_odom if h_stream == ODOMETRY else core.add_normals)(h_t, *h_payload)
+        except ValueError:
+            return
+        gate.accepted(h_stream, h_t)
 
 
 def handle_odom(core, msg, base_frame, gate=None, now=None):
@@ -37,7 +52,7 @@ def handle_odom(core, msg, base_frame, gate=None, now=None):
                          '(the twist must be in base_link)')
     v, w = msgs.odom_twist(msg)
     t = msgs.stamp_to_sec(msg.header.stamp)
-    _gate(core, gate, ODOMETRY, t, now)
+    _gate(core, gate, ODOMETRY, t, now, (v, w))
     core.add_odom(t, v, w)
     if gate is not None:
         gate.accepted(ODOMETRY, t)
@@ -55,7 +70,7 @@ def handle_normals(core, msg, camera_frame, gate=None, now=None):
         raise ValueError(f"frame_id '{msg.header.frame_id}' is not '{camera_frame}'")
     ids, h = msgs.cloud_to_normals(msg)
     t = msgs.stamp_to_sec(msg.header.stamp)
-    _gate(core, gate, NORMALS, t, now)
+    _gate(core, gate, NORMALS, t, now, (ids, h))
     r = core.add_normals(t, ids, h)
     if gate is not None:
         gate.accepted(NORMALS, t)

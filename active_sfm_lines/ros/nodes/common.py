@@ -176,9 +176,9 @@ class TimeJumps:
         self.on_back(now)
 
     def log_reset(self, what):
-        """Log the gate's last reset once (a warning: time went back, state dropped)."""
-        self.node.get_logger().warn(f'{self.gate.last_event}: {what} reset (buffers and '
-                                    f'tracks dropped; reset {self.gate.resets})')
+        """Log the gate's last reset, once: why, then ``what`` was done about it."""
+        self.node.get_logger().warn(f'{self.gate.last_event}: {what} '
+                                    f'(time reset {self.gate.resets})')
 
 
 def result(ok, reason=''):

@@ -101,7 +101,7 @@ class ControllerNode(Node):
     def _on_clock_back(self, now):
         if self.gate.clock_jumped(now):
             self.gate.reset()
-            self.time_jumps.log_reset('controller inputs')
+            self.time_jumps.log_reset('inputs received before it are stale')
 
     def _gate(self, stream, msg):
         """Apply the time rules to a message's stamp (FutureStamp: drop it)."""

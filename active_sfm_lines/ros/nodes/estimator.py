@@ -83,7 +83,7 @@ class EstimatorNode(Node):
 
     def _on_clock_back(self, now):
         if handle_clock_jump(self.core, self.gate, now):
-            self.time_jumps.log_reset('estimator')
+            self.time_jumps.log_reset('estimator reset, buffers and tracks dropped')
 
     def _gated(self, handle, msg, frame):
         n = self.gate.resets
@@ -91,7 +91,7 @@ class EstimatorNode(Node):
             return handle(self.core, msg, frame, self.gate, clock_seconds(self))
         finally:
             if self.gate.resets != n:
-                self.time_jumps.log_reset('estimator')
+                self.time_jumps.log_reset('estimator reset, buffers and tracks dropped')
 
     def _on_odom(self, msg):
         try:
