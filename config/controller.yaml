@@ -30,7 +30,8 @@ controller:
     start_speed: 0.2
     # inputs older than this (s) are stale: zero command [0.001 .. 10]
     input_timeout: 0.25
-    # zero command after this long (s) since the motion started [0.1 .. 1e6]
+    # zero command (done, latched until ~/restart or a larger value) after this long (s) in
+    # motion (starting or active; waiting does not count) [0.1 .. 1e6]
     max_duration: 60.0
     # publish zero once every line estimate is steady (see docs/nodes.md)
     stop_on_convergence: false

@@ -196,7 +196,8 @@ CONTROLLER_CORE = (
     Param('input_timeout', _arg(Controller, 'input_timeout'),
           'inputs older than this (s) are stale: zero command', 1e-3, 10.0),
     Param('max_duration', _arg(Controller, 'max_duration'),
-          'zero command after this long (s) since the motion started', 0.1, 1e6),
+          'zero command (done, latched until ~/restart or a larger value) after this long '
+          '(s) in motion (starting or active; waiting does not count)', 0.1, 1e6),
     Param('stop_on_convergence', _arg(Controller, 'stop_on_convergence'),
           'publish zero once every line estimate is steady (see docs/nodes.md)'),
 )
