@@ -126,7 +126,8 @@ def cmd_demo(a):
     if not a.duration > 0:
         raise ValueError('--duration must be > 0')
     s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements,
-                        record=a.record, storage=a.storage, overwrite=a.overwrite)
+                        record=a.record, storage=a.storage, overwrite=a.overwrite,
+                        deterministic=a.deterministic)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -164,6 +165,10 @@ def main(argv=None):
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                    help='bag storage for --record (mcap)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
+    p.add_argument('--deterministic', action='store_true',
+                   help='simulated time stepped by the loop: --duration s of simulated time, '
+                        'the same numbers for the same seed (the real-time default is not '
+                        'bit-reproducible)')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo)
     from .bags import cli as bag_cli

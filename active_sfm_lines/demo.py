@@ -4,6 +4,13 @@ Starts sim_base, estimator and controller (config/*.yaml; with ``--measurements 
 line_tracker) in one process over real rclpy and
 Fast DDS, runs for ``duration`` seconds of wall time, and evaluates the estimates against
 ground_truth/lines with the definitions of :mod:`.metrics`.
+
+Real time is not bit-reproducible: the nodes' timers run on the wall clock, so how many
+messages a run has, and in which order the executor takes the ones that arrive together,
+depend on the machine's load (two runs with the same seed give slightly different numbers).
+``deterministic``: the same nodes on simulated time instead (:class:`ros.stepping.Stepper`,
+``duration`` seconds of simulated time, each step settled): the same seed gives the same
+numbers, bit for bit, however loaded the machine (usually faster than real time too).
 """
 
 import os
@@ -14,25 +21,27 @@ from .core import metrics
 
 
 def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals',
-             record=None, storage='mcap', overwrite=False):
+             record=None, storage='mcap', overwrite=False, deterministic=False):
     """Run the loop, write the figures; return (summary dict, figure paths).
 
     ``measurements``: 'normals' (sim_base publishes them) or 'image' (sim_base renders
     images, the line_tracker node tracks them). ``record``: also write the run into a
     rosbag2 bag at this path (``storage`` 'mcap' or 'sqlite3'; an existing bag is refused
     before the run unless ``overwrite``), see :func:`.record.record_demo`.
+    ``deterministic``: simulated time (module docstring).
     """
+    clock = 'sim' if deterministic else 'wall'
     sim = {'n_lines': int(n_lines), 'seed': int(seed)}
     bag = None
     if record:
         from .bags.record import demo_topics, record_demo
         rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
                                   topics=demo_topics(measurements), sim=sim,
-                                  measurements=measurements)
+                                  measurements=measurements, clock=clock)
         bag = {'path': os.path.abspath(record), 'storage': storage, 'messages': counts}
     else:
         from .ros.loop import run_loop
-        rec = run_loop(duration, sim=sim, measurements=measurements)
+        rec = run_loop(duration, sim=sim, measurements=measurements, clock=clock)
     errs = rec.errors()
     if not errs:
         raise ValueError('no estimate matched the ground truth: did the nodes start?')
@@ -44,7 +53,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     cmd = np.array(rec.cmd) if rec.cmd else np.zeros((0, 4))
     summary = {'lines': metrics.lines_summary(ids, final, conv), 'seed': int(seed),
                'n_lines': int(n_lines), 'duration': float(duration),
-               'measurements': measurements, 'bag': bag,
+               'measurements': measurements, 'bag': bag, 'deterministic': bool(deterministic),
                'messages': {'ground_truth': len(rec.truth), 'estimates': len(rec.est),
                             'cmd_vel': len(rec.cmd), 'odom': len(rec.odom)},
                'max_speed': float(np.linalg.norm(cmd[:, 1:3], axis=1).max()) if len(cmd)

@@ -2,7 +2,9 @@
 
 sim_base renders 640x480 images (noise sigma 5, 1 px blur, 30 Hz) -> line_tracker ->
 estimator -> controller -> sim_base, parameters from config/*.yaml, default odometry noise;
-the error is measured against ground_truth/lines with the paper's metric.
+the error is measured against ground_truth/lines with the paper's metric. On simulated time
+(:class:`stepping.Stepper`, ``clock='sim'``; ``demo --deterministic``): every image is
+tracked before the next step, whatever the load.
 """
 
 import numpy as np
@@ -15,7 +17,7 @@ from active_sfm_lines.ros.loop import run_loop  # noqa: E402
 
 
 def test_three_lines_from_images_each_below_0_02_within_10_s():
-    rec = run_loop(10.4, sim={'n_lines': 3}, measurements='image')
+    rec = run_loop(10.4, sim={'n_lines': 3}, measurements='image', clock='sim')
     errs = rec.errors()
     assert sorted(errs) == [0, 1, 2]
     out = {}
@@ -40,7 +42,7 @@ def test_demo_cli_runs_on_images(tmp_path, capsys):
     from active_sfm_lines.cli import main
     js = tmp_path / 'demo.json'
     assert main(['demo', '--duration', '2', '--lines', '1', '--measurements', 'image',
-                 '--output', str(tmp_path / 'demo'), '--json', str(js)]) == 0
+                 '--deterministic', '--output', str(tmp_path / 'demo'), '--json', str(js)]) == 0
     s = json.loads(js.read_text())
     assert s['measurements'] == 'image' and [ln['id'] for ln in s['lines']] == [0]
     assert s['messages']['estimates'] > 20 and np.isfinite(s['lines'][0]['error'])

@@ -2,6 +2,8 @@
 
 Default noise (odometry 2 % relative per twist component, normals 2e-4 rad), parameters from
 config/*.yaml; the error is measured against ground_truth/lines with the paper's metric.
+The nodes run on simulated time stepped by :class:`stepping.Stepper` (``clock='sim'``): the
+horizons are seconds of stamps, and a loaded machine gives the same run, only slower.
 """
 
 import numpy as np
@@ -31,10 +33,10 @@ def _check(rec, n_lines, horizon, threshold):
 
 
 def test_one_line_converges_below_0_01_within_8_s():
-    rec = run_loop(8.4, sim={'n_lines': 1})
+    rec = run_loop(8.4, sim={'n_lines': 1}, clock='sim')
     _check(rec, 1, 8.0, 0.01)
 
 
 def test_three_lines_each_below_0_02_within_10_s():
-    rec = run_loop(10.4, sim={'n_lines': 3})
+    rec = run_loop(10.4, sim={'n_lines': 3}, clock='sim')
     _check(rec, 3, 10.0, 0.02)

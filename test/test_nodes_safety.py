@@ -1,7 +1,8 @@
 """Safety of the controller node in the closed loop (real rclpy, one process).
 
 When odometry or normals stop, cmd_vel is zero within two control periods after the input
-timeout; speed and acceleration limits hold over the whole run.
+timeout; speed and acceleration limits hold over the whole run. On simulated time
+(:class:`stepping.Stepper`): every time is a stamp, the same on a loaded machine.
 """
 
 import numpy as np
@@ -46,7 +47,7 @@ def _run(stop, t_stop=3.0, duration=4.2):
                 _orig()
             tm.callback = cb
             st[name + '_timer'] = tm
-    run_loop(duration, sim={'n_lines': 3}, controller=LIMITS, on_spin=on_spin)
+    run_loop(duration, sim={'n_lines': 3}, controller=LIMITS, on_spin=on_spin, clock='sim')
     return np.array(log), state
 
 
