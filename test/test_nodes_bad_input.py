@@ -1,7 +1,9 @@
 """Malformed input on every subscribed topic: dropped, and nothing non-finite published.
 
 Real rclpy, one process: the bad messages are logged (throttled) and dropped, and the nodes
-keep running.
+keep running. On simulated time (:class:`stepping.Stepper`): the clock follows the stamps of
+the stream and every message is handled before the next one is published, so nothing
+depends on how fast the machine is.
 
 estimator and controller get a valid stream (a passive motion of the simulated world) with
 bad messages interleaved on lines/normals, odom and lines/estimates; sim_base gets bad
@@ -9,7 +11,6 @@ cmd_vel. Every message the nodes publish is checked.
 """
 
 import math
-import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
@@ -17,7 +18,6 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2, PointField
@@ -29,6 +29,7 @@ from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
 from active_sfm_lines.ros.nodes.controller import ControllerNode
 from active_sfm_lines.ros.nodes.estimator import EstimatorNode
 from active_sfm_lines.ros.nodes.sim_base import SimBaseNode
+from active_sfm_lines.ros.stepping import Stepper
 from active_sfm_lines.sim.world import SimWorld
 
 rclpy = pytest.importorskip('rclpy')
@@ -52,8 +53,11 @@ def _cloud_raw(header, fields, rows):
                        row_step=dt.itemsize * len(rows), data=arr.tobytes(), is_dense=True)
 
 
+T0 = 1000.0          # the stream's first stamp, and the simulated clock then
+
+
 def _stamp(t):
-    return msgs.sec_to_stamp(1000.0 + t)
+    return msgs.sec_to_stamp(T0 + t)
 
 
 def _odom(t, v, w, child=BASE):
@@ -166,8 +170,7 @@ def _bad_estimates(t):
 def test_bad_input_is_dropped_and_nothing_non_finite_is_published():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    nodes = []
+    nodes, stepper = [], None
     try:
         h = Harness(ctx)
         # a long id_timeout, so that the 10 s gap resets the intervals instead of dropping
@@ -180,31 +183,24 @@ def test_bad_input_is_dropped_and_nothing_non_finite_is_published():
         # a sim_base in its own namespace, fed with bad cmd_vel
         sim = SimBaseNode(context=ctx, cli_args=['--ros-args', '-r', '__ns:=/sim'])
         nodes = [h, est, ctl, sim]
-        for n in nodes:
-            ex.add_node(n)
+        stepper = Stepper(ctx, nodes, t0=T0)
         world = SimWorld(n_lines=2, seed=1)
         world.set_command([0.1, 0.2, 0.1])
 
-        def spin(n=3):
-            for _ in range(n):
-                ex.spin_once(timeout_sec=0.005)
-
-        def spin_until(wall):
-            while time.monotonic() < wall:
-                ex.spin_once(timeout_sec=0.005)
-        t_wall = time.monotonic()
+        def spin():
+            stepper.settle()          # every message published so far handled
 
         t, k, gap = 0.0, 0, 0.0
         while k < 240:
             t = k / 30 + gap
             k += 1
+            stepper.run((T0 + t) - stepper.now_ns * 1e-9)     # the clock to the stamp
             world.advance(t)
             h.pub_o.publish(_odom(t, *world.odom_twist()))
             ids, nh = world.normals()
             h.pub_n.publish(msgs.normals_to_cloud(Header(stamp=_stamp(t), frame_id=CAM),
                                                   ids, nh))
-            t_wall += 1 / 60             # twice real time
-            spin_until(t_wall)
+            spin()
             if k % 10 == 5:
                 # one at a time: the best-effort subscriptions keep only the newest few
                 for m in _bad_normals(t, nh):
@@ -225,7 +221,8 @@ def test_bad_input_is_dropped_and_nothing_non_finite_is_published():
                     spin()
             if k == 120:
                 gap = 10.0      # a 10 s gap in the stamps of both streams
-        spin(30)
+        spin()
+        print(f'published by the nodes: {h.count}; estimator status {h.last_status}')
         assert not h.bad, h.bad[:5]
         # everything kept running and published
         assert h.count['estimates'] > 200 and h.count['markers'] > 200, h.count
@@ -235,7 +232,8 @@ def test_bad_input_is_dropped_and_nothing_non_finite_is_published():
         assert est.core.obs.n_lines == 2
         assert np.all(np.isfinite(sim.world.u)) and np.all(np.isfinite(sim.world.p))
     finally:
-        ex.shutdown()
+        if stepper is not None:
+            stepper.shutdown()
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
