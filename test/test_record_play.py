@@ -3,13 +3,14 @@
 A short closed-loop demo run (sim_base + estimator + controller over Fast DDS) is recorded
 with the generic recorder; the bag replayed offline must reproduce the estimates the live
 estimator published, and played into a fresh estimator with use_sim_time must give the same
-final errors (within 10 %).
+final errors (within 10 %). The runs are on simulated time (:class:`stepping.Stepper`: the
+demo with ``clock='sim'``, the play with :meth:`BagPlayer.run_stepped`), so they are the
+same on a loaded machine.
 """
 
 import json
 import os
 import signal
-import threading
 import time
 
 import numpy as np
@@ -20,7 +21,6 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
@@ -36,16 +36,7 @@ from active_sfm_lines.bags.record import record, record_demo, record_sim  # noqa
 from active_sfm_lines.ros.nodes.player import BagPlayer  # noqa: E402
 from active_sfm_lines.ros.nodes.recorder import BagRecorder  # noqa: E402
 from active_sfm_lines.bags.replay import replay_bag  # noqa: E402
-
-
-def _spin(ctx, nodes, seconds, until=None):
-    ex = SingleThreadedExecutor(context=ctx)
-    for n in nodes:
-        ex.add_node(n)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < seconds and not (until and until()):
-        ex.spin_once(timeout_sec=0.02)
-    ex.shutdown()
+from active_sfm_lines.ros.stepping import Stepper  # noqa: E402
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
@@ -71,8 +62,11 @@ def test_recorder_generic_types_read_back_by_rosbags(tmp_path, storage):
             # types discovered from the graph (one publisher best effort), one given
             rec = BagRecorder(w, {'chatter': None, 'odom': None,
                                   'cmd_vel': 'geometry_msgs/msg/Twist'}, context=ctx)
-            _spin(ctx, [talker, rec], 3.0, until=lambda: min(rec.counts.get('/odom', 0),
-                                                             rec.counts.get('/chatter', 0)) > 20)
+            stepper = Stepper(ctx, [talker, rec])
+            while min(rec.counts.get('/odom', 0), rec.counts.get('/chatter', 0)) <= 20:
+                assert stepper.elapsed < 3.0, rec.counts
+                stepper.step()
+            stepper.shutdown()
             counts = dict(rec.counts)
             rec.destroy_node()
         talker.destroy_node()
@@ -142,7 +136,7 @@ def _clouds(bag, topic):
 
 def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
     bag = tmp_path / 'demo'
-    rec, counts = record_demo(bag, duration=5.0, sim={'n_lines': 3, 'seed': 0})
+    rec, counts = record_demo(bag, duration=5.0, sim={'n_lines': 3, 'seed': 0}, clock='sim')
     assert counts['/lines/normals'] > 100 and counts['/odom'] > 200
     live = _clouds(bag, 'lines/estimates')
     truth = _clouds(bag, 'ground_truth/lines')
@@ -172,38 +166,23 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
     ctx = rclpy.Context()
     rclpy.init(args=['--ros-args', '--params-file', config_file('estimator')], context=ctx)
     got = {}
-    stop = threading.Event()
     try:
         est = EstimatorNode(context=ctx,
                             parameter_overrides=[Parameter('use_sim_time', value=True)])
         col = rclpy.create_node('collector', context=ctx)
         col.create_subscription(PointCloud2, 'lines/estimates', lambda m: got.__setitem__(
             msgs.stamp_to_sec(m.header.stamp), msgs.cloud_to_estimates(m)), 10)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(est)
-        ex.add_node(col)
-
-        def spin():
-            while not stop.is_set():
-                ex.spin_once(timeout_sec=0.02)
-        th = threading.Thread(target=spin)
-        th.start()
         reader = BagReader(bag)
-        player = BagPlayer(reader, topics=['odom', 'lines/normals'], context=ctx, delay=0.5)
-        played = player.run()
-        t_end = time.monotonic() + 2.0
-        while len(got) < played['lines/normals'] and time.monotonic() < t_end:
-            time.sleep(0.05)
+        player = BagPlayer(reader, topics=['odom', 'lines/normals'], context=ctx, clock=False)
+        stepper = Stepper(ctx, [est, col, player], t0=1.0)
+        played = player.run_stepped(stepper)       # /clock = log time, each message handled
         sim_now = est.get_clock().now().nanoseconds
-        stop.set()
-        th.join()
+        stepper.shutdown()
         player.destroy_node()
         reader.close()
-        ex.shutdown()
         est.destroy_node()
         col.destroy_node()
     finally:
-        stop.set()
         rclpy.try_shutdown(context=ctx)
     with BagReader(bag) as rd:
         end_ns = rd.end_ns
@@ -213,8 +192,7 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
     e_live = _final_errors({t: live[t] for t in both}, truth)
     e_play = _final_errors({t: got[t] for t in both}, truth)
     print(f'live replay (play into an estimator with use_sim_time): {len(got)} estimates, '
-          f'final errors {e_play} (live {e_live}), max lateness '
-          f'{player.lateness * 1e3:.1f} ms')
+          f'final errors {e_play} (live {e_live})')
     assert sorted(e_play) == [0, 1, 2] and len(got) >= len(live) - 2
     for i in e_live:
         assert e_play[i] == pytest.approx(e_live[i], rel=0.10)
