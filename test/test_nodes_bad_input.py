@@ -29,7 +29,7 @@ from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
 from active_sfm_lines.ros.nodes.controller import ControllerNode
 from active_sfm_lines.ros.nodes.estimator import EstimatorNode
 from active_sfm_lines.ros.nodes.sim_base import SimBaseNode
-from active_sfm_lines.ros.stepping import Stepper
+from active_sfm_lines.ros.stepping import isolated_context, Stepper
 from active_sfm_lines.sim.world import SimWorld
 
 rclpy = pytest.importorskip('rclpy')
@@ -168,8 +168,7 @@ def _bad_estimates(t):
 
 
 def test_bad_input_is_dropped_and_nothing_non_finite_is_published():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx = isolated_context()
     nodes, stepper = [], None
     try:
         h = Harness(ctx)

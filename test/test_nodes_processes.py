@@ -173,7 +173,10 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         processes['start']('sim_base')
         assert _spin(ex, 30.0, lambda: all(v > 20 for v in probe.n.values())
                      and len(probe.truth) > 20), probe.n
-        _spin(ex, 8.0)
+        # 8 s more of the robot's time, by the stamps of the estimates (wall time only
+        # bounds the wait: a loaded machine takes longer, it does not give fewer estimates)
+        t_est = max(probe.est)
+        assert _spin(ex, 60.0, lambda: max(probe.est) - t_est >= 8.0), max(probe.est) - t_est
         err = probe.errors()
         assert len(err) > 100
         first, last = err[:15, 1].mean(), err[-15:, 1].mean()

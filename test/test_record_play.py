@@ -36,13 +36,12 @@ from active_sfm_lines.bags.record import record, record_demo, record_sim  # noqa
 from active_sfm_lines.ros.nodes.player import BagPlayer  # noqa: E402
 from active_sfm_lines.ros.nodes.recorder import BagRecorder  # noqa: E402
 from active_sfm_lines.bags.replay import replay_bag  # noqa: E402
-from active_sfm_lines.ros.stepping import Stepper  # noqa: E402
+from active_sfm_lines.ros.stepping import isolated_context, Stepper  # noqa: E402
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_recorder_generic_types_read_back_by_rosbags(tmp_path, storage):
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx = isolated_context()
     try:
         talker = rclpy.create_node('talker', context=ctx)
         pub_s = talker.create_publisher(String, 'chatter', 10)
@@ -163,8 +162,7 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
     assert sorted(e_rec) == [0, 1, 2] and all(np.isfinite(list(e_rec.values())))
 
     # live replay: play odom + normals into a fresh estimator running on /clock
-    ctx = rclpy.Context()
-    rclpy.init(args=['--ros-args', '--params-file', config_file('estimator')], context=ctx)
+    ctx = isolated_context(['--ros-args', '--params-file', config_file('estimator')])
     got = {}
     try:
         est = EstimatorNode(context=ctx,

@@ -43,7 +43,7 @@ from active_sfm_lines.ros.nodes.controller import ControllerNode  # noqa: E402
 from active_sfm_lines.ros.nodes.estimator import EstimatorNode  # noqa: E402
 from active_sfm_lines.ros.diagnostics import stamp_ns  # noqa: E402
 from active_sfm_lines.ros.nodes.player import BagPlayer  # noqa: E402
-from active_sfm_lines.ros.stepping import Stepper  # noqa: E402
+from active_sfm_lines.ros.stepping import isolated_context, Stepper  # noqa: E402
 
 CAM, BASE = 'camera_optical_frame', 'base_link'
 FUTURE = 1e6          # s ahead of the clock
@@ -347,9 +347,8 @@ class Collector(Node):
 
 
 def test_clock_going_back_resets_once_and_estimates_like_the_first_run(capfd):
-    ctx = rclpy.Context()
-    rclpy.init(args=['--ros-args', '--params-file', config_file('estimator'),
-                     '--params-file', config_file('controller')], context=ctx)
+    ctx = isolated_context(['--ros-args', '--params-file', config_file('estimator'),
+                            '--params-file', config_file('controller')])
     nodes, stepper = [], None
     try:
         feeder, col = Feeder(ctx), Collector(ctx)
@@ -426,8 +425,7 @@ def test_bag_played_twice_live_with_use_sim_time(tmp_path, capfd):
                 for _, _, m in rd.messages(['lines/estimates'])}
         truth = {stamp_ns(m.header.stamp): msgs.cloud_to_estimates(m)
                  for _, _, m in rd.messages(['ground_truth/lines'])}
-    ctx = rclpy.Context()
-    rclpy.init(args=['--ros-args', '--params-file', config_file('estimator')], context=ctx)
+    ctx = isolated_context(['--ros-args', '--params-file', config_file('estimator')])
     nodes, stepper, readers = [], None, []
     try:
         est, col = EstimatorNode(context=ctx), Collector(ctx)

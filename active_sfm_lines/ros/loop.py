@@ -116,12 +116,14 @@ def _overrides(d):
 
 def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_config=True,
              extra_nodes=(), on_spin=None, measurements='normals', tracker=None, clock='wall',
-             max_step=0.05):
+             max_step=0.05, isolated=None):
     """Run the closed loop for ``duration`` seconds; return the Record.
 
     ``clock``: 'wall' (``duration`` s of wall time, real-time timers) or 'sim' (``duration``
     s of simulated time, every node with use_sim_time, /clock stepped from timer to timer,
     at most ``max_step`` s at a time, by :class:`.stepping.Stepper`; deterministic).
+    ``isolated`` (default: with clock 'sim'): the nodes discover no other process
+    (:func:`.stepping.isolated_context`), so nothing outside can disturb the run.
 
     ``sim``, ``estimator``, ``controller``, ``tracker``: parameter overrides (dicts) on top
     of the YAML files in config/ (unless ``use_config`` is false). ``measurements``:
@@ -137,12 +139,18 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
     image = measurements == 'image'
     if image:
         sim = dict(sim or {}, measurements='image')
-    ctx = rclpy.Context()
     args = ['--ros-args']
     if use_config:
         for n in ('sim_base', 'estimator', 'controller') + (('line_tracker',) if image else ()):
             args += ['--params-file', config_file(n)]
-    rclpy.init(args=args, context=ctx)
+    if isolated is None:
+        isolated = clock == 'sim'
+    if isolated:
+        from .stepping import isolated_context
+        ctx = isolated_context(args)
+    else:
+        ctx = rclpy.Context()
+        rclpy.init(args=args, context=ctx)
     nodes = []
     executor = SingleThreadedExecutor(context=ctx)
     try:

@@ -14,13 +14,20 @@ set on every node it is given) with one executor:
 
 Nothing depends on wall time: a loaded machine makes a run slower, never different. With
 Fast DDS's delivery inside one process, runs are bit-identical (``demo --deterministic``,
-test/test_stepping.py). A step that does not settle within ``timeout`` seconds of wall time
+test/test_demo.py). A step that does not settle within ``timeout`` seconds of wall time
 (a message lost, a callback that never returns) raises RuntimeError naming what is missing.
+
+:func:`isolated_context`: a context whose nodes talk to each other only (DDS discovery off,
+``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` for that context): no other process on the machine,
+whatever its ROS_DOMAIN_ID, can publish into a stepped run (a second /clock, another
+sim_base) or see it.
 """
 
+import os
 import time
 
 from builtin_interfaces.msg import Time
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -29,6 +36,28 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 NS = 1_000_000_000
+
+
+def isolated_context(args=None, **init_kw):
+    """Return an initialised rclpy Context whose participant discovers no other process.
+
+    rcl reads ``ROS_AUTOMATIC_DISCOVERY_RANGE`` when a context is initialised; it is set to
+    OFF for this one only (the environment is restored at once). Nodes of the context still
+    talk to each other (one DDS participant, delivery inside the process). ``init_kw`` go
+    to rclpy.init (e.g. signal_handler_options).
+    """
+    key = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+    old = os.environ.get(key)
+    os.environ[key] = 'OFF'
+    try:
+        ctx = rclpy.Context()
+        rclpy.init(args=args, context=ctx, **init_kw)
+    finally:
+        if old is None:
+            del os.environ[key]
+        else:
+            os.environ[key] = old
+    return ctx
 
 
 def time_msg(ns):
