@@ -1,9 +1,10 @@
 """/diagnostics and the rate of the detail topic, with the four nodes in one process.
 
 sim_base (image mode) -> line_tracker -> estimator -> controller -> sim_base, every node on
-simulated time (``use_sim_time``) driven by this test's /clock in steps of 10 ms, each step
-spun until every node has seen it and no diagnostics timer is overdue: rates are judged by
-the message stamps (simulated time), never by wall time.
+simulated time (``use_sim_time``) driven by :class:`stepping.Stepper`'s /clock in steps of at
+most 10 ms (from timer to timer), each step settled (every node has seen it, no timer is
+due, every message handled), in a context that discovers no other process: rates are
+judged by the message stamps (simulated time), never by wall time.
 
 Checks: one DiagnosticStatus per message and per node on /diagnostics, named
 ``'<node name>: <task>'`` with the node's fully qualified name as hardware_id, about 1 Hz
@@ -12,17 +13,13 @@ summary says the loop works; ``active_sfm/status`` from the estimator and from t
 controller is never more frequent than 10 Hz by its stamps, and is published (about 10 Hz).
 """
 
-import time
-
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from active_sfm_lines.ros.diagnostics import stamp_ns, StampThrottle  # noqa: E402
 from active_sfm_lines.ros.nodes.common import OUT_QOS  # noqa: E402
@@ -31,6 +28,7 @@ from active_sfm_lines.ros.nodes.estimator import EstimatorNode  # noqa: E402
 from active_sfm_lines.ros.nodes.line_tracker import LineTrackerNode  # noqa: E402
 from active_sfm_lines.ros.nodes.sim_base import SimBaseNode  # noqa: E402
 from active_sfm_lines.ros.paths import config_file  # noqa: E402
+from active_sfm_lines.ros.stepping import isolated_context, Stepper  # noqa: E402
 
 T0 = 100.0          # simulated start time (s); the clock jumps there from 0
 STEP = 0.01         # simulated seconds per clock message
@@ -41,20 +39,15 @@ NAMES = {'sim_base': 'sim_base: simulated base', 'line_tracker': 'line_tracker: 
 
 
 class Listener(Node):
-    """Publishes /clock; records /diagnostics and active_sfm/status."""
+    """Records /diagnostics and active_sfm/status."""
 
     def __init__(self, context):
         super().__init__('diagnostics_listener', context=context)
-        self.pub_clock = self.create_publisher(Clock, '/clock', 10)
         self.diag, self.detail = [], []
         self.create_subscription(DiagnosticArray, '/diagnostics',
                                  lambda m: self.diag.append(m), OUT_QOS)
         self.create_subscription(DiagnosticArray, 'active_sfm/status',
                                  lambda m: self.detail.append(m), OUT_QOS)
-
-    def tick(self, t):
-        sec = int(t)
-        self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=int(round((t - sec) * NS)))))
 
 
 def _stamp(t):
@@ -76,13 +69,11 @@ def test_stamp_throttle_is_exact_in_nanoseconds():
 
 
 def test_diagnostics_one_status_per_node_at_1_hz_and_detail_at_most_10_hz():
-    ctx = rclpy.Context()
     args = ['--ros-args']
     for n in NAMES:
         args += ['--params-file', config_file(n)]
-    rclpy.init(args=args, context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    nodes = []
+    ctx = isolated_context(args)
+    nodes, stepper = [], None
     sim_time = [Parameter('use_sim_time', value=True)]
     try:
         lis = Listener(ctx)
@@ -95,24 +86,10 @@ def test_diagnostics_one_status_per_node_at_1_hz_and_detail_at_most_10_hz():
         est = EstimatorNode(context=ctx, parameter_overrides=sim_time)
         ctl = ControllerNode(context=ctx, parameter_overrides=sim_time)
         nodes = [lis, sim, trk, est, ctl]
-        for n in nodes:
-            ex.add_node(n)
-        timers = [n.diagnostics.timer for n in nodes[1:]]
-        k_end = int(round(DURATION / STEP))
-        for k in range(k_end + 1):
-            t = T0 + k * STEP
-            lis.tick(t)
-            wall = time.monotonic() + 10.0
-            while not (all(n.get_clock().now().nanoseconds == _stamp(t) for n in nodes[1:])
-                       and all(tm.time_until_next_call() > 0 for tm in timers)):
-                assert time.monotonic() < wall, f'the nodes did not follow /clock to {t}'
-                ex.spin_once(timeout_sec=0.01)
-            for _ in range(8):         # let the step's messages flow through the loop
-                ex.spin_once(timeout_sec=0.001)
+        # the clock jumps from 0 to T0, then runs DURATION on; every step settled
+        stepper = Stepper(ctx, nodes, t0=T0, max_step=STEP)
+        stepper.run(DURATION)
         n_expected = int(DURATION) + 1           # T0, T0 + 1, ..., T0 + DURATION
-        wall = time.monotonic() + 5.0            # the last summaries are still on their way
-        while len(lis.diag) < len(NAMES) * n_expected and time.monotonic() < wall:
-            ex.spin_once(timeout_sec=0.01)
         # ---- /diagnostics: one status per message, one name per node, ~1 Hz ---------------
         by_name = {}
         for m in lis.diag:
@@ -152,7 +129,8 @@ def test_diagnostics_one_status_per_node_at_1_hz_and_detail_at_most_10_hz():
             assert min(dts) >= NS // 10, (who, min(dts))
             assert len(stamps) >= 0.75 * 10 * DURATION, (who, len(stamps))
     finally:
-        ex.shutdown()
+        if stepper is not None:
+            stepper.shutdown()
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
