@@ -208,7 +208,7 @@ def test_foreign_normals_publisher_neither_stops_nor_restarts_the_motion(lag):
     print(f'foreign normals: {seen["foreign"].count} messages; active from {t_active:.2f} s; '
           f'{stops} stops, {starts} starts in 20 s')
     assert seen['foreign'].count >= 240
-    foreign_estimated = {100, 101} <= set(seen['est'].core.ids.tolist())
+    foreign_estimated = {100, 101} <= set(seen['est'].core.observer.ids.tolist())
     assert foreign_estimated == (lag == 0.0)
     assert stops == 0 and starts == 1
     assert all(s == 'active' for t, _, s in states if t > t_active)

@@ -363,7 +363,7 @@ def test_clock_going_back_resets_once_and_estimates_like_the_first_run(capfd):
         col.parts.append({})
         stepper.set_time(stepper.t0_ns)
         feeder.start()
-        assert est.gate.resets == 1 and est.core.obs.n_lines == 0   # reset at the jump
+        assert est.gate.resets == 1 and est.core.observer.obs.n_lines == 0   # reset at the jump
         assert ctl.core.stale(stepper.now_ns * 1e-9) == ['normals', 'estimates', 'odom']
         stepper.run(6.0)
         state_2 = ctl.last_out['state']

@@ -86,6 +86,15 @@ class LineFilter:
         self.redone = 0         # measurements re-applied once the odometry covered them
         self.resets = 0
 
+    def reset(self):
+        """Forget every track and the odometry; parameters and counters are kept.
+
+        For time that went back (see :mod:`.timegate`), as :meth:`Estimator.reset`.
+        """
+        self.reckoner = DeadReckoner(self.extrinsic, self.reckoner.duration)
+        self._ids, self._s, self._t, self._pose, self._pend = [], [], [], [], []
+        self.t_normals = None
+
     def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
                    id_timeout=None, max_gap=None, odom_hold=None, converged_std=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
