@@ -248,7 +248,7 @@ def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
                 break
         out = ''.join(lines)
         assert "unknown estimator parameter 'alpah'" in out and "did you mean 'alpha'" in out
-        assert 'estimator ready (alpha 300)' in out, out
+        assert 'estimator ready (method observer, alpha 300)' in out, out
         p.send_signal(signal.SIGINT)
         assert p.wait(10) == 0
         assert 'Traceback' not in out + p.stdout.read()
