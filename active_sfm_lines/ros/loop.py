@@ -28,6 +28,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import PointCloud2
 
 from .nodes.common import OUT_QOS, SENSOR_QOS
@@ -37,6 +38,7 @@ from .nodes.line_tracker import LineTrackerNode
 from .nodes.sim_base import SimBaseNode
 from . import msgs
 from ..core import metrics
+from ..guards import DeferredSignals
 from .paths import config_file
 
 
@@ -143,14 +145,16 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
     if use_config:
         for n in ('sim_base', 'estimator', 'controller') + (('line_tracker',) if image else ()):
             args += ['--params-file', config_file(n)]
+    # no rclpy signal handlers: they would shut the context down on Ctrl-C and leave the
+    # loop spinning on a dead context; Ctrl-C is checked between two spins instead
     if isolated is None:
         isolated = clock == 'sim'
     if isolated:
         from .stepping import isolated_context
-        ctx = isolated_context(args)
+        ctx = isolated_context(args, signal_handler_options=SignalHandlerOptions.NO)
     else:
         ctx = rclpy.Context()
-        rclpy.init(args=args, context=ctx)
+        rclpy.init(args=args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     executor = SingleThreadedExecutor(context=ctx)
     try:
@@ -171,8 +175,12 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
             executor.shutdown()
             stepper = Stepper(ctx, nodes, max_step=max_step)
             executor = stepper.executor
-            stepper.run(duration, None if on_spin is None
-                        else (lambda t: on_spin(t, nodes)))
+            with DeferredSignals() as sig:   # KeyboardInterrupt between steps
+                def on_step(t):
+                    sig.check()
+                    if on_spin is not None:
+                        on_spin(t, nodes)
+                stepper.run(duration, on_step)
             nodes[3].on_shutdown()
             stepper.settle()
             stepper.clock_node.destroy_node()
@@ -180,10 +188,12 @@ def run_loop(duration=10.0, sim=None, estimator=None, controller=None, use_confi
         for n in nodes:
             executor.add_node(n)
         t_start = time.monotonic()
-        while time.monotonic() - t_start < duration:
-            executor.spin_once(timeout_sec=0.01)
-            if on_spin is not None:
-                on_spin(time.monotonic() - t_start, nodes)
+        with DeferredSignals() as sig:   # KeyboardInterrupt between spins, not in a callback
+            while time.monotonic() - t_start < duration:
+                executor.spin_once(timeout_sec=0.01)
+                sig.check()
+                if on_spin is not None:
+                    on_spin(time.monotonic() - t_start, nodes)
         nodes[3].on_shutdown()
         return rec.rec
     finally:
