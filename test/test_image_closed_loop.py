@@ -47,5 +47,5 @@ def test_demo_cli_runs_on_images(tmp_path, capsys):
     assert s['measurements'] == 'image' and [ln['id'] for ln in s['lines']] == [0]
     assert s['messages']['estimates'] > 20 and np.isfinite(s['lines'][0]['error'])
     assert 'line 0: final error' in capsys.readouterr().out
-    with pytest.raises(SystemExit):
-        main(['demo', '--measurements', 'pixels'])
+    assert main(['demo', '--measurements', 'pixels']) == 2      # one line, exit status 2
+    assert "invalid choice: 'pixels'" in capsys.readouterr().err
