@@ -260,7 +260,7 @@ def cmd_demo(a):
     from .demo import run_demo
     s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements,
                         record=a.record, storage=a.storage, overwrite=a.overwrite,
-                        written=a.written)
+                        written=a.written, deterministic=a.deterministic)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -386,6 +386,10 @@ def build_parser():
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                    help='bag storage for --record (mcap)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
+    p.add_argument('--deterministic', action='store_true',
+                   help='simulated time stepped by the loop: --duration s of simulated time, '
+                        'the same numbers for the same seed (the real-time default is not '
+                        'bit-reproducible)')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo, check=check_demo)
     p = sub.add_parser('track', help='track lines in folders of images and evaluate them '

@@ -30,7 +30,8 @@ controller:
     start_speed: 0.2
     # inputs older than this (s) are stale: zero command [0.001 .. 10]
     input_timeout: 0.25
-    # zero command after this long (s) since the motion started [0.1 .. 1e6]
+    # zero command (done, latched until ~/restart or a larger value) after this long (s) in
+    # motion (starting or active; waiting does not count) [0.1 .. 1e6]
     max_duration: 60.0
     # publish zero once every line estimate is steady (see docs/nodes.md)
     stop_on_convergence: false
@@ -41,6 +42,12 @@ controller:
     base_frame: base_link
     # required frame_id of normals and estimates (empty: any) [read-only]
     camera_frame: camera_optical_frame
+    # drop an input stamped more than this (s) ahead of the node clock (offline: of the other
+    # input's newest stamp) [0.001 .. 1e6]
+    max_future: 1.0
+    # a stamp (or, with use_sim_time, the clock) going back by more than this (s) starts
+    # over: buffers and tracks reset; smaller reorderings are dropped [0.001 .. 1e6]
+    max_backward: 1.0
     # camera optical frame origin in base_link (m), x y z [3 values, read-only]
     camera_xyz: [0.0, 0.0, 0.3]
     # camera optical frame orientation in base_link, roll pitch yaw (rad, fixed axes as in

@@ -111,6 +111,12 @@ class MethodEstimator:
         if method is not None:
             self.method = method
 
+    def reset(self):
+        """Reset both cores (time went back, :mod:`.timegate`): tracks and odometry dropped."""
+        self.observer.reset()
+        self.filter.reset()
+        self.last = {'observer': None, 'filter': None}
+
     def add_odom(self, t, v_base, w_base):
         """Buffer an odometry twist (base_link) in both cores; ValueError if rejected."""
         if not self.both and self.method == 'filter':

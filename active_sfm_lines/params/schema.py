@@ -23,6 +23,7 @@ from ..core.extrinsic import Extrinsic
 from ..core.line_filter import LineFilter
 from ..core.methods import METHODS, MethodEstimator
 from ..core.supervisor import Controller
+from ..core.timegate import TimeGate
 from ..sim.world import SimCamera, DEFAULT_K, SimWorld
 from ..vision.tracker import TrackerParams
 
@@ -113,6 +114,19 @@ EXTRINSIC = (
 )
 
 # --------------------------------------------------------------------------------------------
+# Time rules of the inputs (core/timegate.py), estimator and controller
+# --------------------------------------------------------------------------------------------
+
+TIME_GATE = (
+    Param('max_future', _arg(TimeGate, 'max_future'),
+          'drop an input stamped more than this (s) ahead of the node clock (offline: of '
+          "the other input's newest stamp)", 1e-3, 1e6),
+    Param('max_backward', _arg(TimeGate, 'max_backward'),
+          'a stamp (or, with use_sim_time, the clock) going back by more than this (s) '
+          'starts over: buffers and tracks reset; smaller reorderings are dropped', 1e-3, 1e6),
+)
+
+# --------------------------------------------------------------------------------------------
 # estimator
 # --------------------------------------------------------------------------------------------
 
@@ -169,7 +183,7 @@ ESTIMATOR = ESTIMATOR_CORE + (
     Param('aux_period', 0.1, 'publish lines/markers and active_sfm/status at most once per '
           'this stamp interval (s); 0 = markers with every estimate (the status never more '
           'often than 0.1 s)', 0.0, 10.0),
-) + EXTRINSIC
+) + TIME_GATE + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
 # controller
@@ -199,7 +213,8 @@ CONTROLLER_CORE = (
     Param('input_timeout', _arg(Controller, 'input_timeout'),
           'inputs older than this (s) are stale: zero command', 1e-3, 10.0),
     Param('max_duration', _arg(Controller, 'max_duration'),
-          'zero command after this long (s) since the motion started', 0.1, 1e6),
+          'zero command (done, latched until ~/restart or a larger value) after this long '
+          '(s) in motion (starting or active; waiting does not count)', 0.1, 1e6),
     Param('stop_on_convergence', _arg(Controller, 'stop_on_convergence'),
           'publish zero once every line estimate is steady (see docs/nodes.md)'),
 )
@@ -213,7 +228,7 @@ CONTROLLER = (
           'child_frame_id of odom (empty: any)', read_only=True),
     Param('camera_frame', CAMERA_FRAME,
           'required frame_id of normals and estimates (empty: any)', read_only=True),
-) + EXTRINSIC
+) + TIME_GATE + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
 # sim_base
