@@ -17,7 +17,11 @@ Criteria (issue 12, item 7):
   i.e. sim_base's publication -> estimator -> probe, two DDS hops and the estimator's work)
   over the last 5 minutes is within 20 % of that over the first 5 minutes.
 
-Wall time is what is soaked here; the figures depend on the load of the machine.
+Wall time is what is soaked here; the figures depend on the load of the machine. Per minute
+it also reports the latency median and p99, the machine's load average and each node's CPU
+time per second (utime + stime from /proc/<pid>/stat): work per message that grew would show
+there, whatever the load. ``--nice N`` runs the nodes and the probe at that niceness (a
+negative one needs root), as a robot would give its control loop priority over other work.
 """
 
 import argparse
@@ -61,7 +65,22 @@ def rss_kb(pid):
     return None
 
 
-def start_nodes(log_dir):
+def cpu_s(pid):
+    """User + system CPU time (s) of process ``pid``; None if it is gone."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def loadavg():
+    with open('/proc/loadavg') as f:
+        return float(f.read().split()[0])
+
+
+def start_nodes(log_dir, nice=0):
     from active_sfm_lines.ros.paths import config_file
     procs = {}
     for n in NODES:
@@ -69,7 +88,9 @@ def start_nodes(log_dir):
         if n == 'controller':
             args += ['-p', 'max_duration:=1000000.0']
         log = open(os.path.join(log_dir, f'{n}.log'), 'w')
-        procs[n] = (subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT), log)
+        procs[n] = (subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
+                                     preexec_fn=(lambda: os.nice(nice)) if nice else None),
+                    log)
     return procs
 
 
@@ -90,7 +111,7 @@ def percentile(x, q):
     return float(np.percentile(x, q)) if len(x) else float('nan')
 
 
-def run(duration, sample, warmup, window, log_dir):
+def run(duration, sample, warmup, window, log_dir, nice=0):
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
@@ -101,7 +122,9 @@ def run(duration, sample, warmup, window, log_dir):
     from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
 
     os.makedirs(log_dir, exist_ok=True)
-    procs = start_nodes(log_dir)
+    if nice:
+        os.nice(nice)
+    procs = start_nodes(log_dir, nice)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node('soak_probe', context=ctx)
@@ -132,6 +155,7 @@ def run(duration, sample, warmup, window, log_dir):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     mem = []                                       # (s since start, {node: kB})
+    cpu = []                                       # (s since start, load, {node: CPU s})
     try:
         t_wait = time.monotonic() + 60.0           # until the loop is up
         while not est and time.monotonic() < t_wait:
@@ -147,6 +171,8 @@ def run(duration, sample, warmup, window, log_dir):
             if time.monotonic() >= next_sample:
                 mem.append((time.monotonic() - t0, {n: rss_kb(p.pid)
                                                     for n, (p, _) in procs.items()}))
+                cpu.append((time.monotonic() - t0, loadavg(),
+                            {n: cpu_s(p.pid) for n, (p, _) in procs.items()}))
                 next_sample += sample
                 dead = [n for n, (p, _) in procs.items() if p.poll() is not None]
                 if dead:
@@ -184,6 +210,19 @@ def run(duration, sample, warmup, window, log_dir):
         'growth': growth, 'peak_growth': peak,
         'growth_total': sum(growth.values()),
         'samples': [(round(t, 1), {n: m[n] for n in NODES}) for t, m in mem]}
+    minutes = []
+    for m in range(int(duration // 60)):
+        sel = lat[(rel >= 60 * m) & (rel < 60 * (m + 1))]
+        c = [x for x in cpu if 60 * m <= x[0] < 60 * (m + 1)]
+        row = {'minute': m, 'median_ms': 1e3 * percentile(sel, 50),
+               'p99_ms': 1e3 * percentile(sel, 99),
+               'load': float(np.mean([x[1] for x in c])) if c else float('nan')}
+        if len(c) >= 2 and (c[-1][0] - c[0][0]) > 0:
+            row['cpu_ms_per_s'] = {n: 1e3 * (c[-1][2][n] - c[0][2][n]) / (c[-1][0] - c[0][0])
+                                   for n in NODES}
+        minutes.append(row)
+    out['per_minute'] = minutes
+    out['nice'] = nice
     out['pass'] = {'memory': all(g < 5.0 for g in growth.values()),
                    'latency': abs(out['latency_ms']['p99_change']) <= 0.20}
     return out
@@ -201,6 +240,13 @@ def report(r):
     rows += ['', '| estimate latency | median (ms) | p99 (ms) | estimates |', '|---|---|---|---|']
     for k, name in (('first_window', 'first 5 min'), ('last_window', 'last 5 min')):
         rows.append(f"| {name} | {lm[k]['median']:.2f} | {lm[k]['p99']:.2f} | {lm[k]['n']} |")
+    rows += ['', '| minute | latency median (ms) | p99 (ms) | load average | CPU ms/s ' +
+             ' / '.join(NODES) + ' |', '|---|---|---|---|---|']
+    for row in r['per_minute']:
+        c = row.get('cpu_ms_per_s')
+        cpu = ' / '.join(f'{c[n]:.0f}' for n in NODES) if c else ''
+        rows.append(f"| {row['minute']} | {row['median_ms']:.2f} | {row['p99_ms']:.2f} | "
+                    f"{row['load']:.2f} | {cpu} |")
     rows += ['', f"p99 change {100 * lm['p99_change']:+.1f} % (criterion: within 20 %); "
              f"memory growth total {mm['growth_total']:+.2f} MB (criterion: each node < 5 MB)",
              f"pass: {r['pass']}"]
@@ -213,12 +259,14 @@ def main(argv=None):
     ap.add_argument('--sample', type=float, default=10.0, help='memory sample period (s)')
     ap.add_argument('--warmup', type=float, default=60.0, help='memory baseline time (s)')
     ap.add_argument('--window', type=float, default=300.0, help='latency windows (s)')
+    ap.add_argument('--nice', type=int, default=0,
+                    help='niceness of the nodes and the probe (negative: priority; root)')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--logs', default='out/soak_logs', help='node logs directory')
     a = ap.parse_args(argv)
     if not (a.duration > a.warmup and a.duration >= a.window > 0):
         ap.error('need duration > warmup and duration >= window > 0')
-    r = run(a.duration, a.sample, a.warmup, a.window, a.logs)
+    r = run(a.duration, a.sample, a.warmup, a.window, a.logs, a.nice)
     print(report(r))
     if a.json:
         with open(a.json, 'w') as f:
