@@ -7,7 +7,6 @@ ROS-free; imported only by the commands that write figures (matplotlib is slow t
 """
 
 import os
-import tempfile
 
 import matplotlib
 
@@ -21,22 +20,12 @@ from .core.geometry import yaw_matrix  # noqa: E402
 
 
 def _save(fig, path, dpi=110):
-    """Write ``fig`` to ``path`` atomically (a temporary file renamed): never half a PNG."""
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
+    """Write ``fig`` to ``path`` atomically (metrics.write_atomically): never half a PNG."""
     try:
         fig.tight_layout()
-        fd, tmp = tempfile.mkstemp(prefix=f'.{os.path.basename(path)}.', suffix='.tmp', dir=d)
-        try:
-            with os.fdopen(fd, 'wb') as f:
-                fig.savefig(f, dpi=dpi, format=os.path.splitext(path)[1][1:] or 'png')
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+        fmt = os.path.splitext(path)[1][1:] or 'png'
+        metrics.write_atomically(path, lambda f: fig.savefig(f, dpi=dpi, format=fmt),
+                                 binary=True)
     finally:
         plt.close(fig)
     return path

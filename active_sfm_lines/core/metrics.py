@@ -114,27 +114,32 @@ def format_table(summary):
         f"{f(ct['p95'], '.3f')} | {er['median']:.2e} | {er['p95']:.2e} | {er['max']:.2e} |"])
 
 
-def write_json(path, obj):
-    """Write a --json summary to ``path`` (creating its directory); no-op if path is falsy.
+def write_atomically(path, write, binary=False):
+    """Create ``path`` (and its directory) through ``write(file)``, atomically.
 
-    Atomic: written to a temporary file in the same directory, then renamed over ``path``,
-    so an interrupted write leaves the old file (or none), never half a summary.
+    Written to a temporary file in the same directory, then renamed over ``path``, so an
+    interrupted write leaves the old file (or none), never half of one.
     """
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{os.path.basename(path)}.', suffix='.tmp', dir=d)
+    try:
+        with os.fdopen(fd, 'wb' if binary else 'w') as f:
+            write(f)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def write_json(path, obj):
+    """Write a --json summary to ``path`` atomically (:func:`write_atomically`); no-op if falsy."""
     if path:
-        d = os.path.dirname(os.path.abspath(path))
-        os.makedirs(d, exist_ok=True)
         text = json.dumps(obj, indent=2)
-        fd, tmp = tempfile.mkstemp(prefix=f'.{os.path.basename(path)}.', suffix='.tmp', dir=d)
-        try:
-            with os.fdopen(fd, 'w') as f:
-                f.write(text)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+        write_atomically(path, lambda f: f.write(text))
 
 
 def disagreement_series(series, reference):
