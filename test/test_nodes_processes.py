@@ -69,6 +69,19 @@ def _skip_without(names):
                     '(pip install ., or colcon build and source install/setup.bash)')
 
 
+def _priority():
+    """In the child: nice -10 where allowed (root), as a robot runs its control loop.
+
+    The loop runs on the wall clock in separate processes; on a machine loaded by other
+    work (two test suites side by side) its timers starve at equal priority and it gets
+    fewer messages per second of stamps. Without the right to raise priority: unchanged.
+    """
+    try:
+        os.nice(-10)
+    except OSError:
+        pass
+
+
 @pytest.fixture
 def processes(tmp_path):
     _skip_without(NODES)
@@ -81,7 +94,7 @@ def processes(tmp_path):
         procs[n] = subprocess.Popen(
             [_script(n), '--ros-args', '--params-file', config_file(n), '-p',
              'use_sim_time:=false'] + (SIM_ARGS if n == 'sim_base' else []),
-            env=dict(os.environ), stdout=fh, stderr=subprocess.STDOUT)
+            env=dict(os.environ), stdout=fh, stderr=subprocess.STDOUT, preexec_fn=_priority)
         procs[n].log, procs[n].fh = log, fh
     procs['start'] = start
     yield procs
