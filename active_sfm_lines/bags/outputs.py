@@ -143,8 +143,13 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True, ex
     ``extra``: optional ``f(directory) -> [file names]`` writing more files (``--compare``).
     """
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial', dir=out.parent))
+    tmp = None
     try:
+        # the temporary directory and its name in ``tmp`` together: a Ctrl-C right after
+        # mkdtemp (held, then raised here, inside the try) cannot leave it behind
+        with DeferredSignals(redeliver=True):
+            tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial',
+                                        dir=out.parent))
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)
@@ -183,7 +188,8 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True, ex
                 if old is not None:
                     shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        with DeferredSignals(redeliver=True):
-            shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            with DeferredSignals(redeliver=True):
+                shutil.rmtree(tmp, ignore_errors=True)
         raise
     return table
