@@ -21,7 +21,9 @@ Wall time is what is soaked here; the figures depend on the load of the machine.
 it also reports the latency median and p99, the machine's load average and each node's CPU
 time per second (utime + stime from /proc/<pid>/stat): work per message that grew would show
 there, whatever the load. ``--nice N`` runs the nodes and the probe at that niceness (a
-negative one needs root), as a robot would give its control loop priority over other work.
+negative one needs root), as a robot would give its control loop priority over other work;
+``--rt P`` gives them real-time (SCHED_FIFO) priority P instead, as robot control loops
+usually run, so that other work on the machine cannot delay them.
 """
 
 import argparse
@@ -80,7 +82,15 @@ def loadavg():
         return float(f.read().split()[0])
 
 
-def start_nodes(log_dir, nice=0):
+def _priority(nice=0, rt=0):
+    """Apply niceness and, if ``rt`` > 0, SCHED_FIFO priority ``rt`` to this process."""
+    if nice:
+        os.nice(nice)
+    if rt:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
+
+
+def start_nodes(log_dir, nice=0, rt=0):
     from active_sfm_lines.ros.paths import config_file
     procs = {}
     for n in NODES:
@@ -89,7 +99,8 @@ def start_nodes(log_dir, nice=0):
             args += ['-p', 'max_duration:=1000000.0']
         log = open(os.path.join(log_dir, f'{n}.log'), 'w')
         procs[n] = (subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
-                                     preexec_fn=(lambda: os.nice(nice)) if nice else None),
+                                     preexec_fn=(lambda: _priority(nice, rt))
+                                     if (nice or rt) else None),
                     log)
     return procs
 
@@ -111,7 +122,7 @@ def percentile(x, q):
     return float(np.percentile(x, q)) if len(x) else float('nan')
 
 
-def run(duration, sample, warmup, window, log_dir, nice=0):
+def run(duration, sample, warmup, window, log_dir, nice=0, rt=0):
     import rclpy
     from geometry_msgs.msg import Twist
     from nav_msgs.msg import Odometry
@@ -122,9 +133,8 @@ def run(duration, sample, warmup, window, log_dir, nice=0):
     from active_sfm_lines.ros.nodes.common import OUT_QOS, SENSOR_QOS
 
     os.makedirs(log_dir, exist_ok=True)
-    if nice:
-        os.nice(nice)
-    procs = start_nodes(log_dir, nice)
+    procs = start_nodes(log_dir, nice, rt)
+    _priority(nice, rt)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node('soak_probe', context=ctx)
@@ -223,6 +233,7 @@ def run(duration, sample, warmup, window, log_dir, nice=0):
         minutes.append(row)
     out['per_minute'] = minutes
     out['nice'] = nice
+    out['rt'] = rt
     out['pass'] = {'memory': all(g < 5.0 for g in growth.values()),
                    'latency': abs(out['latency_ms']['p99_change']) <= 0.20}
     return out
@@ -261,12 +272,14 @@ def main(argv=None):
     ap.add_argument('--window', type=float, default=300.0, help='latency windows (s)')
     ap.add_argument('--nice', type=int, default=0,
                     help='niceness of the nodes and the probe (negative: priority; root)')
+    ap.add_argument('--rt', type=int, default=0,
+                    help='SCHED_FIFO priority (1-99) of the nodes and the probe (root); 0: none')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--logs', default='out/soak_logs', help='node logs directory')
     a = ap.parse_args(argv)
     if not (a.duration > a.warmup and a.duration >= a.window > 0):
         ap.error('need duration > warmup and duration >= window > 0')
-    r = run(a.duration, a.sample, a.warmup, a.window, a.logs, a.nice)
+    r = run(a.duration, a.sample, a.warmup, a.window, a.logs, a.nice, a.rt)
     print(report(r))
     if a.json:
         with open(a.json, 'w') as f:
