@@ -8,6 +8,7 @@ message blaming the bag, and leave no half-written file.
 
 import os
 import signal
+import threading
 
 import pytest
 
@@ -19,6 +20,16 @@ from active_sfm_lines import cli, figures, guards  # noqa: E402
 from active_sfm_lines.bags.bagio import BagError, BagReader  # noqa: E402
 from active_sfm_lines.bags.record import record, record_sim  # noqa: E402
 from active_sfm_lines.core import metrics  # noqa: E402
+
+
+def _ctrl_c(sig):
+    """Send ``sig`` to the main thread: handled before this returns, as a test needs.
+
+    ``os.kill(os.getpid(), sig)`` lets the kernel pick any thread of the process (DDS has
+    several); on a loaded machine that thread may run the C handler only after the code
+    under test has left the block the signal was meant for, and the test flakes.
+    """
+    signal.pthread_kill(threading.main_thread().ident, sig)
 
 
 @pytest.fixture(scope='module')
@@ -83,8 +94,8 @@ def _corrupt_read(tmp_path):
 def test_deferred_signals_and_the_console_handler(monkeypatch):
     before = signal.getsignal(signal.SIGINT)
     with guards.DeferredSignals() as d:
-        os.kill(os.getpid(), signal.SIGINT)
-        os.kill(os.getpid(), signal.SIGTERM)
+        _ctrl_c(signal.SIGINT)
+        _ctrl_c(signal.SIGTERM)
         assert d.signum == signal.SIGINT
         with pytest.raises(KeyboardInterrupt) as ei:
             d.check()
@@ -156,7 +167,7 @@ def test_interrupted_montecarlo(tmp_path, monkeypatch, capsys):
 
 def test_record_interrupted_before_it_started_keeps_nothing(tmp_path):
     def ready(node):
-        os.kill(os.getpid(), signal.SIGINT)
+        _ctrl_c(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt):
         record(tmp_path / 'bag', {'chatter': 'std_msgs/msg/String'}, on_ready=ready)
     assert list(tmp_path.iterdir()) == []
@@ -195,7 +206,7 @@ def test_ctrl_c_while_a_bag_is_closed_finishes_it_first(tmp_path, monkeypatch):
     orig = BagWriter._install
 
     def install(self, built):
-        os.kill(os.getpid(), signal.SIGINT)        # Ctrl-C in the middle of the close
+        _ctrl_c(signal.SIGINT)        # Ctrl-C in the middle of the close
         orig(self, built)
     monkeypatch.setattr(BagWriter, '_install', install)
     with pytest.raises(KeyboardInterrupt):
@@ -212,7 +223,7 @@ def test_ctrl_c_while_the_replay_output_is_renamed(sim_bag, tmp_path, monkeypatc
 
     def rename(src, dst):
         if str(dst) == str(tmp_path / 'o'):
-            os.kill(os.getpid(), signal.SIGINT)
+            _ctrl_c(signal.SIGINT)
         orig(src, dst)
     monkeypatch.setattr(outputs.os, 'rename', rename)
     assert cli.main(['replay', str(sim_bag), '-o', str(tmp_path / 'o'), '--no-figures']) == 130

@@ -286,8 +286,11 @@ def test_sigint_during_replay(moment, tmp_path, long_bag):
 @pytest.mark.parametrize('moment', ['imports', 'nodes starting', 'running', 'figures'])
 def test_sigint_during_demo(moment, tmp_path):
     bag, figs, js = tmp_path / 'rec', tmp_path / 'd', tmp_path / 'd.json'
+    # at the figures the bag is checked whole: on simulated time (same figures code) its
+    # message count is exact, where the wall-clock run's depends on the machine's load
+    clock = ['--deterministic'] if moment == 'figures' else []
     dm = Proc(['demo', '--duration', '3', '--lines', '1', '--output', str(figs), '--json',
-               str(js), '--record', str(bag)], tmp_path, 'demo')
+               str(js), '--record', str(bag)] + clock, tmp_path, 'demo')
     try:
         if moment == 'imports':
             _wait(dm.in_main, what='numpy to load', proc=dm)
@@ -313,7 +316,7 @@ def test_sigint_during_demo(moment, tmp_path):
     if moment == 'figures':
         assert written[0] == str(bag)
         with BagReader(bag) as rd:
-            assert rd.message_counts()['/odom'] > 50
+            assert rd.message_counts()['/odom'] == 150        # 3 s at 50 Hz
     for f in written[1:]:
         assert f.startswith(str(figs)) and os.path.getsize(f) > 10000
     if figs.exists():

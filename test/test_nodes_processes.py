@@ -266,8 +266,9 @@ def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
         assert "unknown estimator parameter 'alpah'" in out and "did you mean 'alpha'" in out
         assert 'estimator ready (method observer, alpha 300)' in out, out
         p.send_signal(signal.SIGINT)
-        assert p.wait(10) == 0
-        assert 'Traceback' not in out + p.stdout.read()
+        rest = p.communicate(timeout=60)[0]      # a hang guard: shutdown is slow under load
+        assert p.returncode == 0, out + rest
+        assert 'Traceback' not in out + rest
     finally:
         if p.poll() is None:
             p.kill()
