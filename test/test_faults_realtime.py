@@ -327,12 +327,37 @@ def test_sigint_during_demo(moment, tmp_path):
 # SIGINT during play
 # --------------------------------------------------------------------------------------------
 
+def _wait_for_clock(proc, timeout=60.0):
+    """Wait until ``proc`` has published a /clock message (the player has started)."""
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node('play_probe', context=ctx)
+        got = []
+        node.create_subscription(Clock, '/clock', got.append, qos_profile_sensor_data)
+        from rclpy.executors import SingleThreadedExecutor
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        t_end = time.monotonic() + timeout
+        while not got and time.monotonic() < t_end and proc.p.poll() is None:
+            ex.spin_once(timeout_sec=0.1)
+        assert got, 'the player published no /clock: ' + proc.err()
+        ex.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
 def test_sigint_during_play(tmp_path, long_bag):
     js = tmp_path / 'p.json'
     pl = Proc(['play', str(long_bag), '--json', str(js)], tmp_path, 'play')
     try:
         _wait(lambda: pl.has_open(next(long_bag.glob('*.mcap'))), what='the bag', proc=pl)
-        time.sleep(1.5)
+        _wait_for_clock(pl)                  # playing: on a loaded machine that takes a while
+        time.sleep(0.5)
         pl.kill(signal.SIGINT)
     finally:
         rc, stdout, err = pl.finish()
