@@ -41,7 +41,8 @@ line_tracker:
     # without endpoints, while fewer than n_lines lines are valid, LSD on one image tile
     # every this many frames finds new lines (0: never) [0 .. 1000, read-only]
     redetect_interval: 2
-    # tiles the image is cut into for re-detection, visited in turn [1 .. 9, read-only]
+    # tiles the image is cut into for re-detection, visited in turn [one of 1, 2, 4, 6, 9,
+    # read-only]
     redetect_tiles: 9
     # a re-detected line is published after this many good frames [0 .. 100, read-only]
     confirm_frames: 2
@@ -51,5 +52,5 @@ line_tracker:
     reacquire_max_distance: 20.0
     # forget a track lost for this many frames [1 .. 100000, read-only]
     max_lost_frames: 90
-    # publish an annotated image on lines/debug_image [read-only]
+    # publish an annotated image on line_tracker/debug_image [read-only]
     debug_image: false

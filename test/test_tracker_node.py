@@ -33,7 +33,7 @@ class Harness(Node):
         self.normals, self.debug, self.non_finite, self.segments = [], [], 0, []
         self.create_subscription(PointCloud2, 'lines/normals', self._normals, SENSOR_QOS)
         self.create_subscription(PointCloud2, 'lines/segments', self._segments, SENSOR_QOS)
-        self.create_subscription(Image, 'lines/debug_image', self._debug, SENSOR_QOS)
+        self.create_subscription(Image, 'line_tracker/debug_image', self._debug, SENSOR_QOS)
 
     def _normals(self, m):
         ids, h = msgs.cloud_to_normals(m)
@@ -141,6 +141,9 @@ def test_tracks_images_and_drops_bad_input(ros):
         a = np.arccos(np.clip(np.abs(np.sum(hh * truth, 1)), 0, 1))
         assert a.max() < 2e-3
     assert len(h.debug) == 4 and h.debug[0].encoding == 'bgr8'
+    # the overlay is the node's own topic (issue 10), not one of the lines/ interface
+    pubs = {p.topic_name for p in node.publishers}
+    assert '/line_tracker/debug_image' in pubs and '/lines/debug_image' not in pubs
     # lines/segments: the same lines, stamps and frame; the ends lie on the projected segments
     assert [s[:2] for s in h.segments] == [n[:2] for n in h.normals]
     proj = world.image_endpoints(cam)
@@ -210,6 +213,40 @@ def test_initialises_from_lsd_without_endpoints():
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_redetect_tiles_takes_only_its_choices(capfd):
+    """An integer with choices: 1, 2, 4, 6 or 9 tiles; 5 (inside the ROS range) is refused.
+
+    ROS integer parameters have ranges, not choices: the descriptor carries the range 1..9
+    and states the choices; the schema check refuses 5 with one line, and the node's main
+    exits with status 2 (the convention of every bad parameter), no traceback.
+    """
+    from active_sfm_lines.ros.nodes.common import run
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = LineTrackerNode(context=ctx, parameter_overrides=[
+            Parameter('redetect_tiles', value=4)])
+        assert node.params.redetect_tiles == 4
+        d = node.describe_parameter('redetect_tiles')
+        assert [(r.from_value, r.to_value) for r in d.integer_range] == [(1, 9)]
+        assert d.additional_constraints == 'one of 1, 2, 4, 6, 9' and d.read_only
+        node.destroy_node()
+        msg = 'line_tracker parameter redetect_tiles must be one of 1, 2, 4, 6, 9; got 5'
+        with pytest.raises(ValueError, match=msg):
+            LineTrackerNode(context=ctx, parameter_overrides=[
+                Parameter('redetect_tiles', value=5)])
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    capfd.readouterr()
+    assert run(LineTrackerNode, ['--ros-args', '-p', 'redetect_tiles:=5']) == 2
+    err = capfd.readouterr().err.strip()
+    assert err == f'line_tracker: cannot start: {msg}', err
+    assert run(LineTrackerNode, ['--ros-args', '-p', 'redetect_tiles:=10']) == 2
+    err = capfd.readouterr().err.strip()
+    assert err == ('line_tracker: cannot start: line_tracker parameter redetect_tiles = 10 '
+                   'outside its range [1, 9]'), err
 
 
 def test_sim_base_image_mode_publishes_images_not_normals():

@@ -63,10 +63,10 @@ def yaml_value(p):
 
 def constraint(p):
     """Return the range, choices or lengths of ``p`` as text ('' if none)."""
+    if p.choices:
+        return 'one of ' + ', '.join(map(str, p.choices))
     if p.lo is not None:
         return f'{_short(p.lo)} .. {_short(p.hi)}'
-    if p.choices:
-        return 'one of ' + ', '.join(p.choices)
     parts = []
     if p.allowed_lengths:
         parts.append(' or '.join(map(str, p.allowed_lengths)) + ' values')

@@ -25,7 +25,7 @@ from ..core.methods import METHODS, MethodEstimator
 from ..core.supervisor import Controller
 from ..core.timegate import TimeGate
 from ..sim.world import SimCamera, DEFAULT_K, SimWorld
-from ..vision.tracker import TrackerParams
+from ..vision.tracker import TILE_CHOICES, TrackerParams
 
 #: Frame names shared by the nodes (REP-105 names).
 CAMERA_FRAME = 'camera_optical_frame'
@@ -42,7 +42,8 @@ KINDS = ('bool', 'integer', 'double', 'string', 'double_array')
 class Param:
     """One node parameter: default (its type is the parameter's type), description, range.
 
-    ``lo``/``hi``: inclusive range of a number. ``choices``: the values a string may take.
+    ``lo``/``hi``: inclusive range of a number. ``choices``: the values a string or an integer
+    may take (an integer's range, which a ROS descriptor enforces, must contain them).
     ``lengths``: the lengths an array may have (None: a non-empty default's length, an empty
     default's: any); ``multiple``: an array's length must be a multiple of it. ``note``:
     extra comment lines of the YAML file; ``doc_default``: the default as the docs write it;
@@ -332,7 +333,7 @@ TRACKER_TUNING = (
           'every this many frames finds new lines (0: never)', 0, 1000, read_only=True),
     Param('redetect_tiles', _arg(TrackerParams, 'redetect_tiles'),
           'tiles the image is cut into for re-detection, visited in turn', 1, 9,
-          read_only=True, choices=(1, 2, 4, 6, 9)),
+          read_only=True, choices=TILE_CHOICES),
     Param('confirm_frames', _arg(TrackerParams, 'confirm_frames'),
           'a re-detected line is published after this many good frames', 0, 100,
           read_only=True),
@@ -355,7 +356,7 @@ LINE_TRACKER = (
           note='e.g. endpoints: [180.0, 440.0, 180.0, 120.0, 470.0, 71.0, 170.0, 71.0] '
                '(the demo sets them from the simulated segments)'),
 ) + TRACKER_TUNING + (
-    Param('debug_image', False, 'publish an annotated image on lines/debug_image',
+    Param('debug_image', False, 'publish an annotated image on line_tracker/debug_image',
           read_only=True),
 )
 #: former name
@@ -429,8 +430,7 @@ def check_value(p, v, who):
     if kind == 'string':
         if not isinstance(v, str):
             raise ValueError(f'{what} must be a string, got {v!r}')
-        if p.choices is not None and v not in p.choices:
-            raise ValueError(f'{what} must be one of {", ".join(p.choices)}; got {v!r}')
+        _check_choice(p, v, what)
         return v
     if kind == 'integer':
         if isinstance(v, bool) or not isinstance(v, int):
@@ -442,7 +442,14 @@ def check_value(p, v, who):
         v = float(v)
     if p.lo is not None and not (math.isfinite(v) and p.lo <= v <= p.hi):
         raise ValueError(f'{what} = {v:g} outside its range [{p.lo:g}, {p.hi:g}]')
+    _check_choice(p, v, what)
     return v
+
+
+def _check_choice(p, v, what):
+    """ValueError unless ``v`` is one of ``p.choices`` (when it has choices)."""
+    if p.choices is not None and v not in p.choices:
+        raise ValueError(f'{what} must be one of {", ".join(map(str, p.choices))}; got {v!r}')
 
 
 def check(schema, values, who):

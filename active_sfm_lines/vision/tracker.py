@@ -177,7 +177,8 @@ class TrackerParams:
         if not 0 <= self.min_good_ratio <= 1 or not 0 <= self.init_min_good_ratio <= 1:
             raise ValueError('min_good_ratio and init_min_good_ratio must be in [0, 1]')
         if self.redetect_tiles not in _TILE_GRIDS:
-            raise ValueError(f'redetect_tiles must be one of {sorted(_TILE_GRIDS)}')
+            raise ValueError('redetect_tiles must be one of '
+                             f'{", ".join(map(str, TILE_CHOICES))}; got {self.redetect_tiles!r}')
         if self.redetect_family not in ('same', 'any'):
             raise ValueError("redetect_family must be 'same' or 'any'")
         if self.redetect_interval < 0 or self.confirm_frames < 0:
@@ -185,6 +186,8 @@ class TrackerParams:
 
 
 _TILE_GRIDS = {1: (1, 1), 2: (2, 1), 4: (2, 2), 6: (3, 2), 9: (3, 3)}
+#: the values ``redetect_tiles`` may take (tiles: grids 1x1, 2x1, 2x2, 3x2, 3x3)
+TILE_CHOICES = tuple(sorted(_TILE_GRIDS))
 
 
 def _runs(a):

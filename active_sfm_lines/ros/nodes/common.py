@@ -37,7 +37,8 @@ def descriptor(p):
 
     Choices and array lengths, which a descriptor cannot enforce, are stated in
     ``additional_constraints`` (``ros2 param describe`` shows them) and checked by
-    :func:`params.check_value`.
+    :func:`params.check_value`; an integer with choices (``redetect_tiles``) also gets its
+    range (ROS integer parameters have ranges, not choices), which contains the choices.
     """
     d = ParameterDescriptor(description=p.description, read_only=p.read_only,
                             type=_TYPES[p.kind])
@@ -47,7 +48,7 @@ def descriptor(p):
         else:
             d.floating_point_range = [FloatingPointRange(from_value=float(p.lo),
                                                          to_value=float(p.hi), step=0.0)]
-    if p.lo is None and constraint(p):
+    if (p.lo is None or p.choices) and constraint(p):
         d.additional_constraints = constraint(p)
     return d
 

@@ -6,7 +6,7 @@ h in the camera optical frame and the persistent track id; header = the image's 
 ``camera_frame`` if the image has no frame_id), ``lines/segments`` (the same lines' segment end
 points ``x0 y0 x1 y1`` in pixels of the image as received, same ids, stamp and frame_id) and,
 with ``debug_image``, an annotated bgr8 image (sites by state, segment, id, good-site ratio) on
-``lines/debug_image``; its summary on ``/diagnostics`` (1 Hz), with each line's quality.
+``line_tracker/debug_image``; its summary on ``/diagnostics`` (1 Hz), with each line's quality.
 
 The tracker (:class:`active_sfm_lines.vision.tracker.LineTracker`) starts on the first image that
 has a matching camera_info: from the ``n_lines`` longest LSD segments, or, if ``endpoints``
@@ -33,6 +33,9 @@ from ...vision.tracker import TrackerParams
 from ..diagnostics import NodeDiagnostics, OK, WARN
 from ..tracker_io import Dropped, TrackerSession
 
+#: the overlay topic (issue 10): the node's own namespace, not the lines/ interface
+DEBUG_TOPIC = 'line_tracker/debug_image'
+
 
 class LineTrackerNode(Node):
 
@@ -51,7 +54,7 @@ class LineTrackerNode(Node):
         self.params = TrackerParams(**{p.name: v[p.name] for p in schema.TRACKER_TUNING})
         self.pub = self.create_publisher(PointCloud2, 'lines/normals', OUT_QOS)
         self.pub_segments = self.create_publisher(PointCloud2, 'lines/segments', OUT_QOS)
-        self.pub_debug = (self.create_publisher(Image, 'lines/debug_image', OUT_QOS)
+        self.pub_debug = (self.create_publisher(Image, DEBUG_TOPIC, OUT_QOS)
                           if self.debug else None)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR_QOS)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, SENSOR_QOS)
