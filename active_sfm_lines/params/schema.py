@@ -447,7 +447,7 @@ def check_value(p, v, who):
 
 
 def _check_choice(p, v, what):
-    """ValueError unless ``v`` is one of ``p.choices`` (when it has choices)."""
+    """Raise ValueError unless ``v`` is one of ``p.choices`` (when it has choices)."""
     if p.choices is not None and v not in p.choices:
         raise ValueError(f'{what} must be one of {", ".join(map(str, p.choices))}; got {v!r}')
 
