@@ -21,7 +21,11 @@ from vision_helpers import true_normals
 
 K_VISP = np.array([[384.0, 0.0, 192.0], [0.0, 384.0, 144.0], [0.0, 0.0, 1.0]])
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
-TRUE_TOL = 0.03     # rad: a track on a rendered line (the three lines are > 0.3 rad apart)
+# rad: a track on a rendered line. Measured over the four phantom variants (187 track-frames on
+# rendered lines): median 0.28 mrad, 99 % 3.5 mrad, max 5.4 mrad (a bar track shortened to 35 px,
+# ends 0.1 px off); every other track is > 180 mrad from every rendered line. 10 mrad is about
+# twice the worst measured (30 mrad, as before, would take a parallel edge ~18 px away).
+TRUE_TOL = 0.010
 
 
 def _visp_dir(name):
@@ -96,7 +100,7 @@ def _longest_run(flags):
 def test_phantoms_on_real_texture_die_and_true_lines_keep_their_ids(name, step):
     """Rendered lines over real textured frames, LSD initialisation of 5 lines, re-detection.
 
-    A track-frame is *on texture* when it is neither on a rendered line (h within 30 mrad) nor
+    A track-frame is *on texture* when it is neither on a rendered line (h within 10 mrad) nor
     supported by LSD on that frame: no track stays on texture more than 5 frames in a row. A
     track that is ever on a rendered line is on that same line in every frame it is reported.
     """

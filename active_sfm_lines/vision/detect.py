@@ -15,16 +15,29 @@ class SegmentDetector:
     opencv-contrib is used, else a documented fallback: Canny edges (thresholds 50/150) and
     the probabilistic Hough transform (1 px, 1 deg, votes = min_length / 2, gap 3 px), whose
     segments are coarser but are only used to seed the moving-edges refinement.
+
+    ``scale`` is LSD's own image scale (its Gaussian pyramid step; OpenCV's default 0.8) and
+    ``quant`` its gradient quantization bound (default 2.0: pixels whose gradient is below
+    quant / sin(22.5 deg) grey levels per px are ignored). A coarser scale (0.5) costs less
+    than half as much on the same pixels and finds the long edges, which is what
+    re-detection needs (the moving edges then lock them at full resolution); it also finds
+    weak blurred texture (curtain folds), which a higher ``quant`` (4: 10.5 grey levels per
+    px) leaves out. FLD and Hough run at full resolution whatever ``scale`` and ``quant``.
     """
 
-    def __init__(self):
-        """Pick the best available backend once."""
+    def __init__(self, scale=0.8, quant=2.0):
+        """Pick the best available backend once (LSD at ``scale`` in (0, 1], ``quant`` > 0)."""
+        if not 0 < scale <= 1 or not quant > 0:
+            raise ValueError(f'LSD scale must be in (0, 1] and quant > 0, got {scale!r}, '
+                             f'{quant!r}')
+        self.scale, self.quant = float(scale), float(quant)
         self.backend = 'hough'
         self._det = None
         probe = np.zeros((32, 32), np.uint8)
         probe[8:24, 8:24] = 255
         try:
-            det = cv2.createLineSegmentDetector()
+            det = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, self.scale, 0.6,
+                                                self.quant)
             det.detect(probe)
             self._det, self.backend = det, 'lsd'
             return

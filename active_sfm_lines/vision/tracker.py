@@ -102,6 +102,12 @@ class TrackerParams:
             the image every this many frames (0: never).
         redetect_tiles: the image is cut into this many overlapping tiles (1, 2, 4, 6 or 9),
             visited in turn.
+        redetect_scale, redetect_quant: LSD's image scale and gradient quantization bound for
+            re-detection (initialisation uses OpenCV's 0.8 and 2.0): the coarser pyramid level
+            costs 0.4x as much per tile and still finds the long edges that become tracks
+            (locked by moving edges at full resolution); the higher bound (gradients below
+            10.5 grey levels per px ignored) keeps the weak blurred texture that the coarse
+            level also finds out of the candidates.
         redetect_family: 'same': re-detected lines keep to the model family (edge or bar) most
             of the initial lines chose (with profile 'auto'); 'any': no restriction.
         confirm_frames: a re-detected line is reported after this many good frames.
@@ -148,6 +154,8 @@ class TrackerParams:
     duplicate_distance: float = 4.0
     redetect_interval: int = 2
     redetect_tiles: int = 9
+    redetect_scale: float = 0.5
+    redetect_quant: float = 4.0
     redetect_family: str = 'same'
     confirm_frames: int = 2
     reacquire_distance: float = 6.0
@@ -179,6 +187,8 @@ class TrackerParams:
         if self.redetect_tiles not in _TILE_GRIDS:
             raise ValueError('redetect_tiles must be one of '
                              f'{", ".join(map(str, TILE_CHOICES))}; got {self.redetect_tiles!r}')
+        if not 0 < self.redetect_scale <= 1 or not self.redetect_quant > 0:
+            raise ValueError('redetect_scale must be in (0, 1], redetect_quant > 0')
         if self.redetect_family not in ('same', 'any'):
             raise ValueError("redetect_family must be 'same' or 'any'")
         if self.redetect_interval < 0 or self.confirm_frames < 0:
@@ -555,6 +565,7 @@ class LineTracker:
         self.edges = EdgeSearch(self.params)
         self._wide = None
         self.detector = SegmentDetector()
+        self.redetector = SegmentDetector(self.params.redetect_scale, self.params.redetect_quant)
         self.shape = None if self.cam.size is None else self.cam.size[::-1]    # (h, w)
         self.lines = {}          # id -> MovingEdgeLine (tracked or lost)
         self.n_lines = 0
@@ -642,11 +653,20 @@ class LineTracker:
     def _lock(self, image, seg, family=None, polarity=None, track_id=-1, min_ratio=None):
         """Refine a raw segment (x0 y0 x1 y1) into a line, or None if it does not lock.
 
-        The model is ``family``/``polarity`` if given, else chosen by :meth:`_models`.
+        The model is ``family``/``polarity`` if given, else chosen by :meth:`_models`. A
+        segment restricted to step edges (re-detection, ``redetect_family`` 'same') that passes
+        the two-sided bar test is a thin bar all the same and is locked as one: one of its
+        flanks tracked as a step edge would lie half the bar's width off the line (2 px for a
+        4 px bar, up to 14 mrad of h measured on the phantom scenes).
         """
         p = self.params
-        models = ([(family, polarity)] if polarity is not None
-                  else self._models(image, seg, family))
+        if polarity is None and family == 'edge' and p.profile == 'auto':
+            models = self._models(image, seg)
+            if not models or models[0][0] != 'bar':
+                models = [m for m in models if m[0] == 'edge']
+        else:
+            models = ([(family, polarity)] if polarity is not None
+                      else self._models(image, seg, family))
         need = p.init_min_good_ratio if min_ratio is None else min_ratio
         for fam, pol in models[:1] if polarity is None else models:
             try:
@@ -938,7 +958,7 @@ class LineTracker:
         """LSD on the next tile: candidates go to a consistent lost track, else new tracks."""
         p = self.params
         self.stats['redetections'] += 1
-        segs = self.detector.detect(image, self._tile_roi(), p.detect_min_length)
+        segs = self.redetector.detect(image, self._tile_roi(), p.detect_min_length)
         reacquired = []
         n_active = sum(1 for ln in self.lines.values() if not ln.lost)
         tried = 0
