@@ -1,14 +1,17 @@
 """Benchmark: moving-edges tracking of four lines vs full-frame LSD on 640x480 frames.
 
-Run standalone: ``python bench/bench_tracker.py [--passes N] [--distortion]``. The frames are
-the deterministic rendered scene of the tests plus a fourth segment (four segments ~1.5 m
-away, camera shifting 0.2 m and yawing 4 deg over 60 frames, noise sigma 5, blur 1 px). The
+Run standalone: ``python bench/bench_tracker.py [--passes N] [--distortion] [--rt P]``. The
+frames are the deterministic rendered scene of the tests plus a fourth segment (four segments
+~1.5 m away, camera shifting 0.2 m and yawing 4 deg over 60 frames, noise sigma 5, blur 1 px). The
 tracker runs from LSD (``n_lines`` 4, the default parameters otherwise); in every tenth
 frame's window of five frames an occluder hides one line, so that the tracker is short of a
 line and re-detection (one LSD tile per ``redetect_interval`` frames) and re-acquisition run.
 The sequence is played forwards and backwards ``passes`` times.
-Goals: median <= 2 ms per frame for 4 lines, 95th percentile (re-detection included) <= 8 ms
-(wall-clock time; the thread CPU time is printed too, for a machine shared with other load).
+Goals: median <= 2 ms per frame for 4 lines, 95th percentile (re-detection included) <= 8 ms.
+Both figures are given as wall-clock time and as the thread's own CPU time (what the tracking
+costs, whatever else the machine runs); the verdicts are printed for both. ``--rt P`` runs the
+benchmark at SCHED_FIFO priority P (root, or CAP_SYS_NICE), as a robot's camera pipeline
+would run, so that other processes on a loaded machine do not preempt the timed frames.
 """
 
 import argparse
@@ -62,7 +65,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--passes', type=int, default=3, help='forward+backward passes')
     ap.add_argument('--distortion', action='store_true', help='use barrel distortion')
+    ap.add_argument('--rt', type=int, default=0, metavar='P',
+                    help='run at SCHED_FIFO priority P (1..99; needs root or CAP_SYS_NICE)')
     args = ap.parse_args()
+    if args.rt:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt))
+        except (OSError, ValueError) as exc:
+            ap.error(f'--rt {args.rt}: cannot set SCHED_FIFO priority: {exc}')
     D = D_BARREL if args.distortion else None
     frames, occl = scene(60, D)
     order = (frames + frames[::-1]) * args.passes
@@ -95,18 +105,23 @@ def main():
     lm, lp = stats_ms(lsd_t)
     cm, cp = stats_ms(track_cpu)
     clm, clp = stats_ms(lsd_cpu)
+    sched = f'SCHED_FIFO {args.rt}' if args.rt else 'SCHED_OTHER'
     print(f'frames: {len(order)} of 640x480, lines initialised: {len(ids)}, distortion: '
           f'{D is not None}, detector backend: {det.backend}, frames with < 4 lines '
-          f'reported: {short}, tracker counters: {tr.stats}')
+          f'reported: {short}, tracker counters: {tr.stats}, scheduling: {sched}, load '
+          f'average {os.getloadavg()[0]:.2f}')
     print(f'tracking  per frame: median {tm:.3f} ms  p95 {tp:.3f} ms  max '
           f'{1e3 * max(track_t):.3f} ms')
     print(f'{det.backend.upper():<9} per frame: median {lm:.3f} ms  p95 {lp:.3f} ms')
     print(f'thread CPU time (what this process used, less sensitive to other load): tracking '
           f'median {cm:.3f} ms p95 {cp:.3f} ms; {det.backend.upper()} median {clm:.3f} ms '
           f'p95 {clp:.3f} ms')
-    print(f'ratio (median full-frame LSD / median tracking): {lm / tm:.1f}x')
-    print(f'goal median <= {GOAL_MEDIAN_MS} ms: {"met" if tm <= GOAL_MEDIAN_MS else "NOT met"};'
-          f' goal p95 <= {GOAL_P95_MS} ms: {"met" if tp <= GOAL_P95_MS else "NOT met"}')
+    print(f'ratio (median full-frame LSD / median tracking): {lm / tm:.1f}x wall clock, '
+          f'{clm / cm:.1f}x CPU time')
+    for what, m, p in (('wall clock', tm, tp), ('thread CPU', cm, cp)):
+        print(f'{what}: goal median <= {GOAL_MEDIAN_MS} ms: '
+              f'{"met" if m <= GOAL_MEDIAN_MS else "NOT met"}; goal p95 <= {GOAL_P95_MS} ms: '
+              f'{"met" if p <= GOAL_P95_MS else "NOT met"}')
 
 
 if __name__ == '__main__':
