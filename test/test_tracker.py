@@ -277,6 +277,36 @@ def test_hough_fallback_initialises_the_same_lines(seq):
     assert np.all(a.min(1) < 1e-3)
 
 
+def test_redetection_lsd_is_coarse_and_leaves_weak_blurred_texture_out():
+    """Re-detection's LSD (scale 0.5, gradient bound 4): the strong edge, not a weak blurred one.
+
+    The coarse level alone (quant 2) finds a 25 grey-level step blurred over sigma 2 px (a
+    curtain fold), which the full-resolution LSD misses; the bound leaves it out again.
+    """
+    from active_sfm_lines.vision.detect import SegmentDetector
+    yy = np.mgrid[0:240, 0:320][0].astype(np.float32)
+    img = np.full((240, 320), 100, np.float32)
+    img[:, 100:] += 80.0                                        # strong vertical step, x = 100
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    img += cv2.GaussianBlur(np.where(yy > 150, 25.0, 0.0).astype(np.float32), (0, 0), 2.0)
+    img = np.clip(img + np.random.default_rng(0).normal(0, 2, img.shape), 0, 255)
+    img = img.astype(np.uint8)
+    tr = LineTracker(K)
+    assert (tr.redetector.scale, tr.redetector.quant) == (0.5, 4.0)
+
+    def kinds(det):
+        s = det.detect(img, min_length=30)
+        return (sum(abs(x[2] - x[0]) < 5 and abs(x[0] - 99.5) < 1.5 for x in s),
+                sum(abs(x[3] - x[1]) < 5 for x in s))
+    assert kinds(tr.redetector) == (1, 0)
+    assert kinds(tr.detector) == (1, 0)
+    assert kinds(SegmentDetector(0.5))[1] >= 1                  # without the bound: found
+    with pytest.raises(ValueError, match='scale'):
+        SegmentDetector(1.5)
+    with pytest.raises(ValueError, match='redetect_scale'):
+        TrackerParams(redetect_quant=0.0)
+
+
 def test_two_tracks_on_one_line_do_not_coexist(seq):
     img = render_lines(seq[0], K, rng=5)
     ends = CAM.project(seq[0, :1])

@@ -172,7 +172,13 @@ def test_a_line_that_appears_later_gets_a_new_id():
         out = tr.update(_step_image(seed=f, second=500))
         seen |= set(out.ids.tolist())
     assert ids[0] in seen and len(seen) == 2, seen
-    assert (seen - set(ids)).pop() > ids[0]
+    new = (seen - set(ids)).pop()
+    assert new > ids[0]
+    # re-detected under the initial lines' family (edge), the 3 px bar is still tracked as a
+    # bar, on its centre line x = 500 (one flank tracked as a step edge would be 1.5 px off)
+    assert tr.lines[new].family == 'bar'
+    (a, b), = out.endpoints[out.ids == new]
+    assert abs(a[0] - 500.0) < 0.3 and abs(b[0] - 500.0) < 0.3, (a, b)
 
 
 def test_lost_track_is_not_reacquired_on_a_far_parallel_edge():
