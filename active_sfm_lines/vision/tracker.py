@@ -26,8 +26,8 @@ lost ones (a moving-edges probe at the predicted position, then LSD candidates) 
 id only when the candidate is consistent with the predicted line (gate growing with the
 frames lost, capped) and, while fewer than ``n_lines`` tracks are valid, re-detects new lines
 with LSD on one tile of the image every ``redetect_interval`` frames (a budget: at most one
-tile's LSD per such frame); new tracks get new ids and are reported after ``confirm_frames``
-good frames. Ids are never reused.
+tile's LSD per such frame, at the coarse ``redetect_scale``); new tracks get new ids and are
+reported after ``confirm_frames`` good frames. Ids are never reused.
 
 Geometry (:mod:`.camera`). The line model lives in *undistorted* pixel coordinates (straight
 lines stay straight); sites are mapped through the plumb_bob distortion to the raw image to be
