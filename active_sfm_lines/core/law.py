@@ -52,7 +52,7 @@ from .extrinsic import Extrinsic
 from .floats import as_floats
 from .geometry import check_finite, check_unit, skew
 
-VARIANTS = ('bounded', 'paper')
+VARIANTS = ('bounded', 'paper', 'passive', 'information')
 
 
 def pinv(A, rcond=1e-6, atol=1e-12):
@@ -125,6 +125,147 @@ def hold_matrices(h, chi_hat, P, Q, S):
     return hx * (h @ P)[..., None, :], -skew(h) @ S + hx * (h @ Q)[..., None, :]
 
 
+#: Exponent p of the soft minimum over the lines (power mean M_-p) of the information law.
+INFO_POWER = 8.0
+#: Information (m^2/s, the unit of int (nu^T h)^2 dt) added to every line's before weighting,
+#: so that lines that have seen nothing yet share the weight equally.
+INFO_FLOOR = 0.1
+#: Information (m^2/s) of the least-known line (soft minimum) above which the information law
+#: stops pushing: the weighted rate is then held at sigma_des[0] (the eigenvalue law's target).
+INFO_TARGET = 0.3
+#: Time constant (s) of the information law's approach to the maximiser, below the
+#: acceleration bound (the approach is at nu_dot_max until within nu_dot_max * INFO_TAU).
+INFO_TAU = 0.05
+
+
+def info_objective(info, power=INFO_POWER, floor=INFO_FLOOR):
+    """Soft minimum of the lines' information: the power mean (mean (lam_i + floor)^-p)^(-1/p).
+
+    ``info`` (..., N): the smallest eigenvalue lam_i of each line's information matrix. Tends
+    to min_i lam_i + floor as p grows; homogeneous of degree 1 in (lam + floor).
+    """
+    x = np.asarray(info, float) + floor
+    return np.mean(x ** -power, -1) ** (-1.0 / power)
+
+
+def info_weights(info, power=INFO_POWER, floor=INFO_FLOOR):
+    """Return (w, s): d info_objective / d lam_i = s w_i with the w_i summing to one.
+
+    w_i is proportional to (lam_i + floor)^-(p + 1): the least-known line weighs most.
+    """
+    x = np.asarray(info, float) + floor
+    if np.any(~np.isfinite(x)) or np.any(x <= 0):
+        raise ValueError('line information must be finite and >= 0')
+    m = x.min(-1, keepdims=True)
+    r = (m / x) ** (power + 1.0)                     # in (0, 1]: no overflow
+    w = r / r.sum(-1, keepdims=True)
+    phi = info_objective(info, power, floor)
+    # d phi / d lam_i = phi^(p+1) x_i^-(p+1) / N
+    s = phi ** (power + 1.0) * np.sum(x ** -(power + 1.0), -1) / x.shape[-1]
+    return w, s
+
+
+def info_rate_matrix(A, h, w):
+    """M (..., n, n) with sum_i w_i (nu^T h_i)^2 = u^T M u for nu = A u: M = A^T G A.
+
+    G = sum_i w_i h_i h_i^T. One line: the rate-1 closed form M = (A^T h)(A^T h)^T w.
+    """
+    g = h @ A                                           # (..., N, n): d(nu^T h_i) / d u
+    return np.einsum('...i,...ij,...ik->...jk', w, g, g)
+
+
+def info_gradient(u, A, h, info, power=INFO_POWER, floor=INFO_FLOOR):
+    """Gradient w.r.t. u of the rate of change of :func:`info_objective` under nu = A u.
+
+    The smallest eigenvalue lam_i of a line's information matrix on the plane orthogonal to
+    h_i grows at d lam_i / dt = v_i^T (nu^T h_i)^2 (I - h_i h_i^T) v_i = (nu^T h_i)^2 for
+    any unit eigenvector v_i orthogonal to h_i (the rank-1 structure: the instantaneous
+    information is isotropic on that plane), so d phi / dt = s sum_i w_i (nu^T h_i)^2
+    = s u^T M u and its gradient is 2 s M u (docs/information_law.md).
+    """
+    w, s = info_weights(info, power, floor)
+    M = info_rate_matrix(A, h, w)
+    return 2.0 * s[..., None] * (M @ np.asarray(u, float)[..., None])[..., 0]
+
+
+def info_maximiser(M, u, nu_max):
+    """Maximiser of u^T M u on |u| <= nu_max: nu_max times the top eigenvector of M.
+
+    The sign of the eigenvector is the one nearer to the current u (both give the same rate);
+    a top eigenvalue that is not simple (M = 0, or isotropic) keeps the direction of u.
+    ``nu_max`` may be an array (...,) of speeds.
+    """
+    nu_max = np.asarray(nu_max, float)[..., None]
+    n = M.shape[-1]
+    if n == 1:
+        e = np.ones(M.shape[:-1])
+        gap = np.abs(M[..., 0])
+    else:
+        ev, V = np.linalg.eigh(M)
+        e = V[..., :, -1]
+        gap = ev[..., -1] - ev[..., -2]
+    un = np.linalg.norm(u, axis=-1, keepdims=True)
+    flat = gap <= 1e-9 * np.maximum(np.abs(M).max((-1, -2)) if n > 1 else gap, 1e-300)
+    keep = (flat & (un[..., 0] > 0))[..., None]
+    e = np.where(keep, u / np.maximum(un, 1e-300), e)
+    sgn = np.where(np.sum(e * u, -1, keepdims=True) < 0, -1.0, 1.0)
+    return nu_max * sgn * e
+
+
+class LineInformation:
+    """Information about each line's chi accumulated along the motion (the observer's).
+
+    Y (..., N, 3, 3) is the integrated Omega Omega^T of the lines written in chi (the paper's
+    coordinates chi_ab stretch one direction by 1 / h_k): with h_dot = omega x h +
+    (nu^T h) [h]x chi, unit noise on h_dot gives the information rate (nu^T h)^2 (I - h h^T),
+    isotropic on the plane orthogonal to h, whose eigenvalue is sigma_1^2. Between two steps
+    Y is carried with the linearised eq. (chidyn) at chi_hat, chi' = Phi chi, Phi = I + dt F,
+    F = [omega]x - (chi^T b) I - chi b^T, b = h x nu: Y <- Phi^-T Y Phi^-1. A line's level is
+    the smallest eigenvalue of Y on the plane orthogonal to its current h.
+    """
+
+    def __init__(self, shape=()):
+        """Create zero information for lines of batch shape ``shape`` (..., N)."""
+        self.Y = np.zeros(tuple(np.atleast_1d(shape)) + (3, 3))
+
+    def update(self, h, chi, nu, omega, dt):
+        """Carry Y over dt with (nu, omega) (..., 3) (paper convention) and add its excitation."""
+        h = np.asarray(h, float)
+        chi = np.asarray(chi, float)
+        nu = np.asarray(nu, float)[..., None, :]
+        omega = np.asarray(omega, float)[..., None, :]
+        b = np.cross(h, nu)
+        F = skew(np.broadcast_to(omega, h.shape)) - np.sum(chi * b, -1)[..., None, None] * \
+            np.eye(3) - chi[..., :, None] * b[..., None, :]
+        Pinv = np.linalg.inv(np.eye(3) + dt * F)
+        p = np.sum(nu * h, -1)[..., None, None]
+        self.Y = (np.swapaxes(Pinv, -1, -2) @ self.Y @ Pinv
+                  + dt * p ** 2 * (np.eye(3) - h[..., :, None] * h[..., None, :]))
+        self.Y = 0.5 * (self.Y + np.swapaxes(self.Y, -1, -2))
+        return self
+
+    def smallest(self, h):
+        """Smallest eigenvalue of each line's Y on the plane orthogonal to h (..., N)."""
+        return plane_min_eigenvalue(self.Y, h)
+
+
+def plane_basis(h):
+    """Two unit vectors (..., 3, 2) spanning the plane orthogonal to unit h."""
+    h = np.asarray(h, float)
+    a = np.where((np.abs(h[..., 0]) < 0.9)[..., None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    b1 = a - h * np.sum(a * h, -1, keepdims=True)
+    b1 /= np.linalg.norm(b1, axis=-1, keepdims=True)
+    return np.stack([b1, np.cross(h, b1)], -1)
+
+
+def plane_min_eigenvalue(Y, h):
+    """Smallest eigenvalue of B^T Y B (B: :func:`plane_basis` of h), closed form for 2x2."""
+    B = plane_basis(h)
+    Z = np.swapaxes(B, -1, -2) @ Y @ B
+    a, b, c = Z[..., 0, 0], Z[..., 0, 1], Z[..., 1, 1]
+    return 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)
+
+
 @dataclass
 class SixDof:
     """Full 6-dof camera (the paper's simulation): u_lin = nu, u_ang = omega."""
@@ -161,8 +302,18 @@ class ActiveLaw:
     """
 
     def __init__(self, actuation=None, k1=1.0, k2=1.0, sigma_des=(0.1, 0.2),
-                 variant='bounded', nu_max=1.0, nu_dot_max=5.0, rcond=1e-6, feedforward=True):
+                 variant='bounded', nu_max=1.0, nu_dot_max=5.0, rcond=1e-6, feedforward=True,
+                 info_power=INFO_POWER, info_floor=INFO_FLOOR, info_target=INFO_TARGET,
+                 info_tau=INFO_TAU):
         """Create the law; see the module docstring for the meaning of each gain."""
+        for name, v in (('info_power', info_power), ('info_floor', info_floor),
+                        ('info_tau', info_tau)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {v}')
+        if not info_target > 0:
+            raise ValueError(f'info_target must be > 0 (inf allowed), got {info_target}')
+        self.info_power, self.info_floor = float(info_power), float(info_floor)
+        self.info_tau, self.info_target = float(info_tau), float(info_target)
         self.actuation = actuation if actuation is not None else SixDof()
         self.P, self.Q, self.S = self.actuation.maps()
         # the scalar kernel's copies: P, Q, S padded to 3x3 with zero columns
@@ -191,6 +342,8 @@ class ActiveLaw:
         for g in ('nu_max', 'nu_dot_max'):
             if not new[g] > 0:
                 raise ValueError(f'{g} must be > 0 (inf allowed), got {new[g]}')
+        if new['variant'] == 'information' and not np.isfinite(new['nu_max']):
+            raise ValueError("the 'information' variant needs a finite nu_max (its target speed)")
         if not 0 < new['rcond'] < 1:
             raise ValueError(f'rcond must be in (0, 1), got {new["rcond"]}')
         new['sigma_des'] = sd
@@ -231,19 +384,21 @@ class ActiveLaw:
         self.u_lin = u.copy()
         self._choose_path()
 
-    def command(self, h, chi_hat, k=None):
+    def command(self, h, chi_hat, k=None, info=None):
         """Evaluate the law at the current velocity state.
 
         h: measured normals (..., N, 3); chi_hat: estimated chi (..., N, 3); k: eliminated
         indices (default argmax |h|). Returns a dict with ``nu``, ``omega`` (paper convention),
         ``u`` (actuation: u_lin then u_ang), ``u_lin_dot``, ``sigma2`` (mean eigenvalues),
-        ``J`` (mean J_nu) and ``h_dot`` (predicted with chi_hat).
+        ``J`` (mean J_nu) and ``h_dot`` (predicted with chi_hat). ``info`` (..., N): the
+        smallest eigenvalue of each line's information matrix, used by the ``information``
+        variant only (None: zeros, every line weighs the same).
 
         One camera's few lines (h (N, 3), N <= :data:`kernels.MAX_LINES`) go through
         :func:`kernels.law_command`, the same law on Python floats; batches, and any input it
         does not accept, take numpy.
         """
-        if self._scalar:
+        if self._scalar and self.variant != 'information':
             out = self._command_scalar(h, chi_hat, k)
             if out is not None:
                 return out
@@ -272,12 +427,17 @@ class ActiveLaw:
         # the actuation cannot hold h (planar base); zero in 6 dof with an exact hold
         h_dot = (B_lin @ u[..., None, :, :] + B_ang @ u_ang[..., None, :, None])[..., 0]
         drift = (eigen_jacobian_h(nu_n, h, k, hk) @ h_dot[..., None])[..., 0].mean(-2)
-        e = self.k1 * (self.sigma_des - sigma2) - self.feedforward * drift
-        N = np.eye(J.shape[-1]) - Jp @ J
-        s = 1.0 if self.variant == 'paper' else -1.0
-        u_dot = (Jp @ e[..., None] + s * self.k2 * (N @ u))[..., 0]
-        if np.isfinite(self.nu_max):
-            u_dot = self._respect_speed_limit(u_lin, u_dot, J, e)
+        if self.variant == 'passive':
+            u_dot = np.zeros_like(u_lin)
+        elif self.variant == 'information':
+            u_dot = self._information_step(u_lin, A, h, info)
+        else:
+            e = self.k1 * (self.sigma_des - sigma2) - self.feedforward * drift
+            N = np.eye(J.shape[-1]) - Jp @ J
+            s = 1.0 if self.variant == 'paper' else -1.0
+            u_dot = (Jp @ e[..., None] + s * self.k2 * (N @ u))[..., 0]
+            if np.isfinite(self.nu_max):
+                u_dot = self._respect_speed_limit(u_lin, u_dot, J, e)
         nrm = np.linalg.norm(u_dot, axis=-1, keepdims=True)
         u_dot = u_dot * np.minimum(1.0, self.nu_dot_max / np.maximum(nrm, 1e-300))
         return {'nu': nu, 'omega': omega, 'u': np.concatenate([u_lin, u_ang], -1),
@@ -305,6 +465,8 @@ class ActiveLaw:
             hl, cl, ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1, self.k2,
             self._sigma_des, self._sign, self.feedforward, self.nu_max, self.nu_dot_max,
             self.rcond, 1e-12)
+        if self.variant == 'passive':
+            ud = (0.0, 0.0, 0.0)
         # one array, cut into the outputs (views that do not overlap)
         flat = [*nu, *om, *u, *u_ang[:n_ang], *ud[:n_lin], *sigma2, *J[0][:n_lin],
                 *J[1][:n_lin]]
@@ -316,6 +478,35 @@ class ActiveLaw:
         return {'nu': a[0:3], 'omega': a[3:6], 'u': a[6:i], 'u_lin_dot': a[i:i + n_lin],
                 'sigma2': a[i + n_lin:j], 'J': a[j:j + 2 * n_lin].reshape(2, n_lin),
                 'h_dot': a[j + 2 * n_lin:].reshape(n, 3)}
+
+    def _information_step(self, u, A, h, info):
+        """u_dot of the information law (numpy): toward the maximiser of the weighted rate.
+
+        Weights from ``info`` (zeros if None), M = A^T G A, target u* = nu_max e_top(M) with
+        the sign nearer to u; u_dot = (u* - u) / INFO_TAU, projected on the tangent plane of
+        the sphere |u| = nu_max when at the speed bound (the direction then turns at constant
+        speed), and limited to nu_dot_max by the caller.
+        """
+        info = np.zeros(h.shape[:-1]) if info is None else check_finite('info', info)
+        if info.shape != h.shape[:-1]:
+            raise ValueError(f'info must have shape {h.shape[:-1]}, got {info.shape}')
+        w, _ = info_weights(info, self.info_power, self.info_floor)
+        M = info_rate_matrix(A, h, w)
+        speed = np.full(u.shape[:-1], self.nu_max)
+        known = info_objective(info, self.info_power, self.info_floor) >= self.info_target
+        if np.any(known):
+            # known lines: the least speed along the best direction that keeps the weighted
+            # rate at sigma_des[0]
+            e = info_maximiser(M, u, 1.0)
+            r = np.einsum('...i,...ij,...j->...', e, M, e)
+            hold = np.sqrt(self.sigma_des[0] / np.maximum(r, 1e-300))
+            speed = np.where(known, np.minimum(self.nu_max, hold), speed)
+        d = info_maximiser(M, u, speed) - u
+        nrm = np.linalg.norm(u, axis=-1, keepdims=True)
+        at_limit = (nrm >= (1 - 1e-6) * self.nu_max) & (speed[..., None] >= self.nu_max)
+        ut = u / np.maximum(nrm, 1e-300)
+        d = np.where(at_limit, d - ut * np.sum(ut * d, -1, keepdims=True), d)
+        return d / self.info_tau
 
     def informative_direction(self, h):
         """Return the unit u_lin maximising the mean sigma_1^2 = mean (nu^T h_i)^2 per speed.

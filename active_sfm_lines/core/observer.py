@@ -57,7 +57,8 @@ def gain_matrix(Om, alpha, h_min=H_MIN):
     H positive definite when nu^T h = 0 and Omega vanishes.
     """
     _, S, Vt = np.linalg.svd(Om, full_matrices=True)
-    c = np.concatenate([np.maximum(2.0 * np.sqrt(alpha) * S, h_min),
+    a = np.sqrt(alpha)[..., None] if np.ndim(alpha) else math.sqrt(alpha)
+    c = np.concatenate([np.maximum(2.0 * a * S, h_min),
                         np.ones(S.shape[:-1] + (1,))], axis=-1)
     return (np.swapaxes(Vt, -1, -2) * c[..., None, :]) @ Vt
 
@@ -124,7 +125,7 @@ def _field(k, alpha, h_min, h, nu, omega, H=None):
     A = (skew(omega) @ E)[rows[:, None], sel]                    # (N, 2, 2)
     b = -(np.swapaxes(hxE, -1, -2) @ np.asarray(nu)[..., None])[..., 0]
     c_h = (H @ h[..., None] - Sh @ np.asarray(omega)[..., None])[..., 0]  # f_m + H h
-    aOm = alpha * Om
+    aOm = (alpha[:, None, None] if np.ndim(alpha) else alpha) * Om
 
     def f(h_hat, chi_ab):
         x = chi_ab[..., None]
@@ -168,8 +169,16 @@ def _switch(chi_ab, k, h, hysteresis):
         chi_ab[swap] = dyn.reduce_chi(chi, best[swap])
 
 
-def _check_alpha(alpha):
-    """Return the observer gain alpha as a float; ValueError unless finite and > 0."""
+def _check_alpha(alpha, n=None):
+    """Return the observer gain alpha as a float; ValueError unless finite and > 0.
+
+    ``n``: a sequence of n gains (one per line) is also accepted and returned as an array.
+    """
+    if n is not None and np.ndim(alpha):
+        a = np.asarray(alpha, float).reshape(-1)
+        if a.shape != (n,) or not np.all(np.isfinite(a) & (a > 0)):
+            raise ValueError(f'alpha must be finite and > 0, a number or {n} of them')
+        return a
     alpha = float(alpha)
     if not (math.isfinite(alpha) and alpha > 0):
         raise ValueError(f'alpha must be finite and > 0, got {alpha}')
@@ -298,18 +307,18 @@ class LineObserver:
         :func:`dynamics.paper_twist`) at the ends, each (3,) or (N, 3). ``rows``: the distinct
         row numbers of the N lines to propagate, in the order of h0 and h1 (default: the
         whole bank, N = :attr:`n_lines`); the others are left as they are. ``alpha``: the gain
-        of this interval (default: the bank's).
+        of this interval (default: the bank's), or one gain per line (N,) (numpy path).
 
         A bank that uses the scalar kernels (:mod:`.kernels`, the same scheme on Python
         floats) sends anything they do not accept, bad input included, to this numpy path,
         which also raises the errors. ValueError if every line diverged; the state is then
         left unchanged.
         """
-        alpha = self.alpha if alpha is None else _check_alpha(alpha)
         if rows is not None:
             rows = np.asarray(rows, np.intp).reshape(-1)
         n = self.n_lines if rows is None else len(rows)
-        if self._scalar:
+        alpha = self.alpha if alpha is None else _check_alpha(alpha, n)
+        if self._scalar and not np.ndim(alpha):
             args = _scalar_inputs(h0, h1, twist0, twist1, dt, n)
             if args is not None:
                 return self._update_scalar(rows, alpha, *args)
@@ -341,7 +350,8 @@ class LineObserver:
         # keep the sign of h continuous across the interval (h and -h are the same plane)
         h1 = np.where(np.sum(h0 * h1, -1, keepdims=True) < 0, -h1, h1)
         n_sub = kernels.n_substeps(
-            dt, self.max_substep, alpha, max(np.abs(nu0).max(), np.abs(nu1).max()),
+            dt, self.max_substep, float(np.max(alpha)),
+            max(np.abs(nu0).max(), np.abs(nu1).max()),
             max(np.abs(om0).max(), np.abs(om1).max()),
             float(np.max(_chi_norm(cc0, h1, k), initial=0.0)))
         tau = dt / n_sub

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import dynamics as dyn
 from .extrinsic import Extrinsic
-from .law import ActiveLaw, best_reachable, Planar, SixDof
+from .law import ActiveLaw, best_reachable, LineInformation, Planar, SixDof
 from .geometry import binormalized_from_euclidean, line_error, se3_exp, transform_line
 from .metrics import convergence_time
 from .observer import LineObserver
@@ -28,6 +28,8 @@ class SimConfig:
     duration: float = 10.0
     dt: float = 0.005            # control / measurement period (s)
     alpha: float = 2000.0
+    alpha_final: float = 0.0     # gain schedule as the estimator node's (0: constant alpha)
+    alpha_info: float = 0.3      # excitation int sigma_1^2 dt over which alpha decays by 1/e
     k1: float = 1.0
     k2: float = 1.0
     sigma_des: tuple = (0.1, 0.2)
@@ -42,6 +44,7 @@ class SimConfig:
     hysteresis: float = 0.1
     start_delay: float = 0.0     # robot starts moving after this time (s)
     nu_abort: float = 10.0       # a run whose |nu| exceeds this (m/s) has diverged: halted
+    estimator: str = 'observer'  # 'observer' (eq. obs_z, the paper's) or 'filter' (LineFilter)
     extrinsic: Extrinsic = field(default_factory=Extrinsic)
 
     def law(self):
@@ -123,12 +126,105 @@ class SimResult:
     cam_pos: np.ndarray          # (T, R, 3) camera position in the world
     k: np.ndarray                # (T, R, N) eliminated coordinate
     best_sigma2: np.ndarray      # (R, 2) best reachable eigenvalues at the end
+    info: np.ndarray = None      # (T, R, N) smallest eigenvalue of each line's information
     stopped: tuple = None        # (time, reason) if the batch stopped before its duration
     diverged_at: np.ndarray = None   # (R,) time a run's |nu| passed nu_abort, NaN if never
 
     def convergence_time(self, threshold=0.01):
         """Convergence time per (run, line), NaN where not converged."""
         return convergence_time(self.t, self.error, threshold)
+
+
+class _ObserverRuns:
+    """The paper's observer (eq. obs_z) for all lines of all runs, one numpy bank.
+
+    With ``cfg.alpha_final`` > 0 the gain follows the estimator node's schedule: each run's
+    gain decays from alpha to alpha_final as exp(-I / alpha_info), I the excitation
+    int sigma_1^2 dt (measured twist) of its least excited line (Estimator's default: one
+    gain for the lines of a message, the least excited one's).
+    """
+
+    def __init__(self, cfg, R, N):
+        if not (cfg.alpha_final >= 0 and cfg.alpha_info > 0):
+            raise ValueError('alpha_final must be >= 0 and alpha_info > 0')
+        self.cfg, self.R, self.N = cfg, R, N
+        self.obs = LineObserver(cfg.alpha, cfg.max_substep, cfg.hysteresis)
+        self.excitation = np.zeros((R, N))
+
+    def start(self, h, chi0):
+        self.obs.reset(h.reshape(-1, 3), chi0.reshape(-1, 3))
+
+    def _alpha(self):
+        c = self.cfg
+        if not c.alpha_final:
+            return None
+        a = c.alpha_final + (c.alpha - c.alpha_final) * np.exp(-self.excitation / c.alpha_info)
+        return np.repeat(a.max(-1), self.N)
+
+    def update(self, h0, h1, tw, t):
+        nu, om = dyn.paper_twist(*tw)
+        tw = (np.repeat(nu, self.N, axis=0), np.repeat(om, self.N, axis=0))
+        self.obs.update(h0.reshape(-1, 3), h1.reshape(-1, 3), tw, tw, self.cfg.dt,
+                        alpha=self._alpha())
+        self.excitation += np.sum(nu[:, None] * h1, -1) ** 2 * self.cfg.dt
+
+    def estimate(self):
+        R, N = self.R, self.N
+        de, le, he = (x.reshape((R, N) + x.shape[1:]) for x in self.obs.estimate())
+        return (de, le, he, self.obs.k.reshape(R, N), self.obs.chi().reshape(R, N, 3),
+                self.obs.chi_ab.reshape(R, N, 2))
+
+
+class _FilterRuns:
+    """One :class:`line_filter.LineFilter` per run (the EKF, information accumulated).
+
+    Its noise model is the simulation's: noise_h on h, noise_twist on each twist component
+    (6 dof: the camera is the filter's base, identity extrinsic; planar: the extrinsic maps
+    the base twist to the camera's by a signed permutation, so per-component relative noise
+    is the same in both frames). The twist of a step is held over it: it is given as two
+    odometry samples (just after the step's start and at its end), and the filter's
+    noise_twist is sqrt(2) times the simulation's because it takes the two samples as
+    independent draws (half the variance of one held draw). The filter starts from its own
+    prior (initial_depth 1 m), not from chi0.
+    """
+
+    def __init__(self, cfg, R, N):
+        from .line_filter import LineFilter
+        self.cfg, self.R, self.N = cfg, R, N
+        self.ext = (Extrinsic(np.eye(3), np.zeros(3)) if cfg.base == '6dof' else cfg.extrinsic)
+        nh = cfg.noise_h if cfg.noise_h > 0 else 1e-5
+        self.filters = [LineFilter(self.ext, noise_h=nh, noise_twist=np.sqrt(2) * cfg.noise_twist,
+                                   max_gap=10 * cfg.dt, odom_hold=0.0)
+                        for _ in range(R)]
+        self.ids = np.arange(N)
+        self.t = 0.0
+
+    def start(self, h, chi0):
+        eps = 1e-6 * self.cfg.dt
+        for f, hr in zip(self.filters, h):
+            f.add_odom(-eps, np.zeros(3), np.zeros(3))
+            f.add_odom(0.0, np.zeros(3), np.zeros(3))
+        self._outs = [f.add_normals(0.0, self.ids, hr) for f, hr in zip(self.filters, h)]
+
+    def update(self, h0, h1, tw, t):
+        v_c, w_c = tw
+        R, T = self.ext.R, self.ext.t
+        w_b = w_c @ R.T
+        v_b = v_c @ R.T - np.cross(w_b, T)
+        t0 = t - self.cfg.dt
+        eps = 1e-6 * self.cfg.dt
+        outs = []
+        for f, vb, wb, hr in zip(self.filters, v_b, w_b, h1):
+            f.add_odom(t0 + eps, vb, wb)
+            f.add_odom(t, vb, wb)
+            outs.append(f.add_normals(t, self.ids, hr))
+        self._outs = outs
+
+    def estimate(self):
+        o = self._outs
+        d, l, h, chi = (np.array([x[key] for x in o]) for key in ('d', 'l', 'h', 'chi'))
+        k = dyn.eliminated_index(h)
+        return d, l, h, k, chi, dyn.reduce_chi(chi, k)
 
 
 def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
@@ -152,9 +248,15 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
         u0 = rng.normal(size=(R_runs, n_lin))
         u0 *= cfg.nu0 / np.linalg.norm(u0, axis=-1, keepdims=True)
     law.reset(u0)
-    obs = LineObserver(cfg.alpha, cfg.max_substep, cfg.hysteresis)
+    info = LineInformation((R_runs, N))
+    if cfg.estimator == 'observer':
+        est = _ObserverRuns(cfg, R_runs, N)
+    elif cfg.estimator == 'filter':
+        est = _FilterRuns(cfg, R_runs, N)
+    else:
+        raise ValueError(f"estimator must be 'observer' or 'filter', got {cfg.estimator!r}")
     steps = int(round(cfg.duration / cfg.dt))
-    rec = {k: [] for k in ('error', 'sigma2', 'nu', 'omega', 'u', 'pos', 'k')}
+    rec = {k: [] for k in ('error', 'sigma2', 'nu', 'omega', 'u', 'pos', 'k', 'info')}
     tr = {k: [] for k in ('d', 'l', 'h', 'chi_ab')}
     es = {k: [] for k in ('d', 'l', 'h', 'chi_ab')}
     h_prev = tw_prev = None
@@ -166,13 +268,12 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
             d, l, h = binormalized_from_euclidean(d, n)
             h_meas = perturb_normals(rng, h, cfg.noise_h)
             if i == 0:
-                obs.reset(h_meas.reshape(-1, 3), np.asarray(chi0, float).reshape(-1, 3))
+                est.start(h_meas, np.asarray(chi0, float))
             else:
-                obs.update(h_prev.reshape(-1, 3), h_meas.reshape(-1, 3), tw_prev, tw_prev,
-                           cfg.dt)
-            de, le, he = (x.reshape((R_runs, N) + x.shape[1:]) for x in obs.estimate())
-            k = obs.k.reshape(R_runs, N)
-            cmd = law.command(h_meas, obs.chi().reshape(R_runs, N, 3), k)
+                est.update(h_prev, h_meas, tw_prev, i * cfg.dt)
+            de, le, he, k, chi_hat, chi_ab = est.estimate()
+            level = info.smallest(h_meas)
+            cmd = law.command(h_meas, chi_hat, k, info=level)
             # a run whose velocity diverged (the paper variant's exponential growth) is halted
             # where it is and counted; the other runs of the batch go on
             newly = (np.linalg.norm(cmd['nu'], axis=-1) > cfg.nu_abort) & np.isnan(diverged_at)
@@ -198,8 +299,9 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
         rec['u'].append(cmd['u'])
         rec['pos'].append(twc.copy())
         rec['k'].append(k.copy())
+        rec['info'].append(level)
         for store, vals in ((tr, (d, l, h, dyn.reduce_chi(dyn.chi_from_line(d, l), k))),
-                            (es, (de, le, he, obs.chi_ab.reshape(R_runs, N, 2)))):
+                            (es, (de, le, he, chi_ab))):
             for key, v in zip(('d', 'l', 'h', 'chi_ab'), vals):
                 store[key].append(v)
         if i == steps:
@@ -208,12 +310,12 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
         v_c, w_c = dyn.paper_twist(cmd['nu'], cmd['omega'])
         meas = [x * (1 + cfg.noise_twist * rng.normal(size=x.shape)) if cfg.noise_twist > 0
                 else x for x in (v_c, w_c)]
-        nu_m, om_m = dyn.paper_twist(*meas)
-        tw_prev = (np.repeat(nu_m, N, axis=0), np.repeat(om_m, N, axis=0))
+        tw_prev = meas
         dR, dt_ = se3_exp(v_c * cfg.dt, w_c * cfg.dt)
         twc = twc + np.einsum('rij,rj->ri', Rwc, dt_)
         Rwc = Rwc @ dR
         h_prev = h_meas
+        info.update(h_meas, chi_hat, cmd['nu'], cmd['omega'], cfg.dt)
         if i * cfg.dt >= cfg.start_delay:
             law.advance(cmd['u_lin_dot'], cfg.dt)
     # best reachable eigenvalues are defined for one line (rank-1 J); NaN otherwise
@@ -227,7 +329,7 @@ def simulate(cfg, d_w, n_w, chi0, pose0=None, u0=None, rng=None):
         true={k: np.array(v) for k, v in tr.items()}, est={k: np.array(v) for k, v in es.items()},
         sigma2=np.array(rec['sigma2']), nu=np.array(rec['nu']), omega=np.array(rec['omega']),
         u=np.array(rec['u']), cam_pos=np.array(rec['pos']), k=np.array(rec['k']),
-        best_sigma2=best)
+        info=np.array(rec['info']), best_sigma2=best)
 
 
 def paper_scenario(cfg, runs=1, n_lines=1, seed=0):
