@@ -11,6 +11,7 @@ import numpy as np
 
 from .core import metrics
 from .core.metrics import write_json
+from .core.law import VARIANTS
 from .core.simulation import paper_scenario, planar_scenario, SimConfig
 
 
@@ -33,9 +34,12 @@ def _sim_args(p):
     p.add_argument('--sigma-des', type=float, nargs=2, default=tuple(d.sigma_des),
                    metavar=('S1', 'S2'),
                    help='target eigenvalues sigma^2 ({:g} {:g})'.format(*d.sigma_des))
-    p.add_argument('--variant', choices=('bounded', 'paper'), default=d.variant,
-                   help="control law: 'bounded' (default, damped null space, |nu| <= nu-max) "
-                        "or 'paper' (eq. control_law as printed: |nu| grows like exp(k2 t))")
+    p.add_argument('--variant', choices=VARIANTS, default=d.variant,
+                   help="control law: 'bounded' (default, damped null space, |nu| <= nu-max), "
+                        "'paper' (eq. control_law as printed: |nu| grows like exp(k2 t)), "
+                        "'passive' (constant velocity in the start direction, same hold) or "
+                        "'information' (the least-known line's information grows fastest, "
+                        'docs/information_law.md)')
     p.add_argument('--nu-max', type=float, default=d.nu_max,
                    help=f'speed bound, bounded law (m/s, {d.nu_max:g})')
     p.add_argument('--nu0', type=float, default=d.nu0,
@@ -46,6 +50,14 @@ def _sim_args(p):
     p.add_argument('--noise-h', type=float, default=0.0, help='angular noise on h (rad)')
     p.add_argument('--noise-twist', type=float, default=0.0,
                    help='relative noise on each measured twist component')
+    p.add_argument('--estimator', choices=('observer', 'filter'), default=d.estimator,
+                   help="'observer' (eq. obs_z, default) or 'filter' (the line EKF, one per "
+                        'run: slow)')
+    p.add_argument('--alpha-final', type=float, default=d.alpha_final,
+                   help='observer gain schedule as the estimator node: alpha decays to this '
+                        f'value with the excitation (0 = constant alpha, {d.alpha_final:g})')
+    p.add_argument('--alpha-info', type=float, default=d.alpha_info,
+                   help=f'excitation over which alpha decays by 1/e ({d.alpha_info:g})')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
 
 
@@ -55,7 +67,8 @@ def _config(a):
             raise ValueError(f'--{name.replace("_", "-")} must be > 0')
     return SimConfig(duration=a.duration, dt=a.dt, alpha=a.alpha, k1=a.k1, k2=a.k2,
                      sigma_des=tuple(a.sigma_des), variant=a.variant, nu_max=a.nu_max,
-                     nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist)
+                     nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist,
+                     estimator=a.estimator, alpha_final=a.alpha_final, alpha_info=a.alpha_info)
 
 
 def _run(cfg, a, runs=1):
@@ -100,11 +113,45 @@ def cmd_simulate(a):
     return 0
 
 
+def _compare(a, cfg):
+    """Every law variant on the same seeded lines (and noise draws): one table row each."""
+    variants = VARIANTS if a.variants is None else tuple(a.variants.split(','))
+    for v in variants:
+        if v not in VARIANTS:
+            raise ValueError(f'unknown variant {v!r} in --variants (variants: '
+                             f'{", ".join(VARIANTS)})')
+    order = [v for v in ('passive', 'bounded', 'paper', 'information') if v in variants]
+    rows = []
+    for v in order:
+        res = _run(SimConfig(**{**cfg.__dict__, 'variant': v}), a, runs=a.runs)
+        rows.append((v, metrics.compare_summary(res)))
+        if res.stopped:
+            print(f'{v}: batch stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
+    print(metrics.format_compare(rows))
+    base = dict(rows).get('passive')
+    for v, s in rows:
+        if base is None or v == 'passive':
+            continue
+        ratio = []
+        for q in ('median', 'p95'):
+            b, x = base['convergence_time'][q], s['convergence_time'][q]
+            ratio.append('n/a' if x is None else ('inf' if b is None else f'{b / x:.2f}x'))
+        print(f'{v}: passive / {v} time to 0.01, median {ratio[0]}, p95 {ratio[1]}')
+    write_json(a.json, {'base': a.base, 'lines_per_run': a.lines, 'runs': a.runs,
+                        'seed': a.seed, 'noise_h': a.noise_h, 'noise_twist': a.noise_twist,
+                        'estimator': a.estimator, 'alpha': a.alpha,
+                        'alpha_final': a.alpha_final, 'nu_max': a.nu_max, 'nu0': a.nu0,
+                        'variants': dict(rows)})
+    return 0
+
+
 def cmd_montecarlo(a):
     """Seeded random lines in one vectorised batch: summary table of convergence and error."""
     cfg = _config(a)
     if a.runs < 1:
         raise ValueError('--runs must be >= 1')
+    if a.compare:
+        return _compare(a, cfg)
     res = _run(cfg, a, runs=a.runs)
     ct = res.convergence_time()
     s = metrics.montecarlo_summary(res.error[-1], ct)
@@ -126,7 +173,8 @@ def cmd_demo(a):
     if not a.duration > 0:
         raise ValueError('--duration must be > 0')
     s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements,
-                        record=a.record, storage=a.storage, overwrite=a.overwrite)
+                        record=a.record, storage=a.storage, overwrite=a.overwrite,
+                        variant=a.variant)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -149,6 +197,11 @@ def main(argv=None):
     p = sub.add_parser('montecarlo', help='N seeded random lines, statistics table')
     _sim_args(p)
     p.add_argument('--runs', type=int, default=200, help='number of random lines (200)')
+    p.add_argument('--compare', action='store_true',
+                   help='run every law variant (or --variants) on the same seeded lines: '
+                        'failures, time to 0.01, final error, path length, effort')
+    p.add_argument('--variants', metavar='V1,V2',
+                   help=f'variants of --compare (default all: {",".join(VARIANTS)})')
     p.set_defaults(func=cmd_montecarlo)
     p = sub.add_parser('demo', help='closed loop over ROS 2 / DDS with the simulated base')
     p.add_argument('--lines', type=int, choices=(1, 2, 3), default=3, help='number of lines')
@@ -164,6 +217,8 @@ def main(argv=None):
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                    help='bag storage for --record (mcap)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
+    p.add_argument('--variant', choices=VARIANTS, default=None,
+                   help="the controller's law variant (default: config/controller.yaml's)")
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
     p.set_defaults(func=cmd_demo)
     from .bags import cli as bag_cli

@@ -14,8 +14,10 @@ from .core import metrics
 
 
 def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals',
-             record=None, storage='mcap', overwrite=False):
+             record=None, storage='mcap', overwrite=False, variant=None):
     """Run the loop, write the figures; return (summary dict, figure paths).
+
+    ``variant``: the controller's law variant (None: its parameter file's).
 
     ``measurements``: 'normals' (sim_base publishes them) or 'image' (sim_base renders
     images, the line_tracker node tracks them). ``record``: also write the run into a
@@ -23,16 +25,17 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     before the run unless ``overwrite``), see :func:`.record.record_demo`.
     """
     sim = {'n_lines': int(n_lines), 'seed': int(seed)}
+    controller = None if variant is None else {'variant': str(variant)}
     bag = None
     if record:
         from .bags.record import demo_topics, record_demo
         rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
                                   topics=demo_topics(measurements), sim=sim,
-                                  measurements=measurements)
+                                  measurements=measurements, controller=controller)
         bag = {'path': os.path.abspath(record), 'storage': storage, 'messages': counts}
     else:
         from .ros.loop import run_loop
-        rec = run_loop(duration, sim=sim, measurements=measurements)
+        rec = run_loop(duration, sim=sim, measurements=measurements, controller=controller)
     errs = rec.errors()
     if not errs:
         raise ValueError('no estimate matched the ground truth: did the nodes start?')
@@ -44,7 +47,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     cmd = np.array(rec.cmd) if rec.cmd else np.zeros((0, 4))
     summary = {'lines': metrics.lines_summary(ids, final, conv), 'seed': int(seed),
                'n_lines': int(n_lines), 'duration': float(duration),
-               'measurements': measurements, 'bag': bag,
+               'measurements': measurements, 'bag': bag, 'variant': variant,
                'messages': {'ground_truth': len(rec.truth), 'estimates': len(rec.est),
                             'cmd_vel': len(rec.cmd), 'odom': len(rec.odom)},
                'max_speed': float(np.linalg.norm(cmd[:, 1:3], axis=1).max()) if len(cmd)

@@ -14,8 +14,11 @@ controller:
     # target eigenvalues [sigma_1^2, sigma_2^2] of Omega Omega^T (positive, ascending) [2
     # values]
     sigma_des: [0.3, 0.6]
-    # law variant: 'bounded' (damped null space, |nu| bounded) or 'paper' (as printed) [one
-    # of bounded, paper]
+    # law variant: 'bounded' (eigenvalue regulation, damped null space, |nu| bounded),
+    # 'paper' (eq. control_law as printed), 'passive' (constant velocity in the start
+    # direction, same hold, limits and stops) or 'information' (the least-known line's
+    # information grows fastest, docs/information_law.md) [one of bounded, paper, passive,
+    # information]
     variant: bounded
     # bound on the base speed |(vx, vy)| (m/s) [0.001 .. 5]
     speed_max: 0.5

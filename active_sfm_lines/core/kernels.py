@@ -433,15 +433,98 @@ def pinv_sym3(m00, m01, m02, m11, m12, m22, rcond, atol):
             i22 - n2 * n2)
 
 
+def _top_eig2(m00, m01, m11):
+    """Top eigenvalue, gap to the other and unit eigenvector of [[m00, m01], [m01, m11]]."""
+    r = math.hypot(0.5 * (m00 - m11), m01)
+    lam = 0.5 * (m00 + m11) + r
+    a, b = (m01, lam - m00), (lam - m11, m01)
+    v = a if a[0] * a[0] + a[1] * a[1] >= b[0] * b[0] + b[1] * b[1] else b
+    n = math.hypot(v[0], v[1])
+    return lam, 2.0 * r, ((v[0] / n, v[1] / n, 0.0) if n > 0.0 else (1.0, 0.0, 0.0))
+
+
+def _top_eig3(m00, m01, m02, m11, m12, m22):
+    """Top eigenvalue, gap to the next and unit eigenvector of a symmetric 3x3 matrix.
+
+    Trigonometric eigenvalues as :func:`pinv_sym3`; the eigenvector by :func:`_eigvec`.
+    """
+    p1 = m01 * m01 + m02 * m02 + m12 * m12
+    q = (m00 + m11 + m22) / 3.0
+    a0, a1, a2 = m00 - q, m11 - q, m22 - q
+    p = math.sqrt((a0 * a0 + a1 * a1 + a2 * a2 + 2.0 * p1) / 6.0)
+    if p <= 1e-15 * abs(q) or p == 0.0:
+        return q, 0.0, (1.0, 0.0, 0.0)
+    det = (a0 * (a1 * a2 - m12 * m12) - m01 * (m01 * a2 - m12 * m02)
+           + m02 * (m01 * m12 - a1 * m02)) / (p * p * p)
+    phi = math.acos(min(1.0, max(-1.0, 0.5 * det))) / 3.0
+    e1 = q + 2.0 * p * math.cos(phi)
+    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    e2 = 3.0 * q - e1 - e3
+    return e1, e1 - e2, _eigvec(m00, m01, m02, m11, m12, m22, e1)
+
+
+def _information_step(ah, info, u, n_lin, nu_max, sigma0, power, floor, target, tau):
+    """u_dot of the information law on floats (ActiveLaw._information_step); u padded to 3.
+
+    ah: A^T h_i per line (padded 3-tuples), info: the lines' information levels.
+    """
+    x = [v + floor for v in info]
+    if not all(v > 0.0 and math.isfinite(v) for v in x):
+        raise ValueError('line information must be finite and >= 0')
+    m = min(x)
+    r = [(m / v) ** (power + 1.0) for v in x]
+    sr = sum(r)
+    phi = (sum(v ** -power for v in x) / len(x)) ** (-1.0 / power)
+    M00 = M01 = M02 = M11 = M12 = M22 = 0.0
+    for (a0, a1, a2), ri in zip(ah, r):
+        w = ri / sr
+        M00 += w * a0 * a0
+        M01 += w * a0 * a1
+        M02 += w * a0 * a2
+        M11 += w * a1 * a1
+        M12 += w * a1 * a2
+        M22 += w * a2 * a2
+    mx = max(abs(M00), abs(M01), abs(M02), abs(M11), abs(M12), abs(M22))
+    if len(ah) == 1:                          # rank 1: e = A^T h / |A^T h|
+        a = ah[0]
+        gap = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+        n = math.sqrt(gap)
+        e = (a[0] / n, a[1] / n, a[2] / n) if n > 0.0 else (1.0, 0.0, 0.0)
+    elif n_lin == 2:
+        _, gap, e = _top_eig2(M00, M01, M11)
+    else:
+        _, gap, e = _top_eig3(M00, M01, M02, M11, M12, M22)
+    u0, u1, u2 = u
+    un = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    if gap <= 1e-9 * max(mx, 1e-300) and un > 0.0:
+        e = (u0 / un, u1 / un, u2 / un)
+    if e[0] * u0 + e[1] * u1 + e[2] * u2 < 0.0:
+        e = (-e[0], -e[1], -e[2])
+    speed = nu_max
+    if phi >= target:
+        Me = (M00 * e[0] + M01 * e[1] + M02 * e[2], M01 * e[0] + M11 * e[1] + M12 * e[2],
+              M02 * e[0] + M12 * e[1] + M22 * e[2])
+        rate = e[0] * Me[0] + e[1] * Me[1] + e[2] * Me[2]
+        speed = min(nu_max, math.sqrt(sigma0 / max(rate, 1e-300)))
+    d = [speed * e[0] - u0, speed * e[1] - u1, speed * e[2] - u2]
+    if un >= (1 - 1e-6) * nu_max and speed >= nu_max:
+        t0, t1, t2 = u0 / un, u1 / un, u2 / un
+        c = t0 * d[0] + t1 * d[1] + t2 * d[2]
+        d = [d[0] - c * t0, d[1] - c * t1, d[2] - c * t2]
+    return [v / tau for v in d]
+
+
 def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_dot_max,
-                rcond, atol):
+                rcond, atol, mode=0, info=None, ip=None):
     """ActiveLaw.command for the N lines of one camera; see :mod:`law`.
 
     h, chi: lists of unit and of finite 3-vectors (checked by the caller); ks: eliminated
     indices (None: argmax |h|); u: u_lin padded
     to 3 entries; P, Q, S: the actuation maps padded to 3x3 (zero columns), row-major
     9-tuples. Zero padding is exact: padded columns give zero rows and columns in G and J,
-    which the pseudo-inverses leave at zero. Returns (nu, omega, u_ang, u_dot, sigma2,
+    which the pseudo-inverses leave at zero. ``mode``: 0 the eigenvalue law (bounded or
+    paper by ``sign``), 1 passive (u_dot = 0), 2 information (``info``: the lines' levels,
+    ``ip``: (n_lin, power, floor, target, tau)). Returns (nu, omega, u_ang, u_dot, sigma2,
     (J0, J1), h_dot per line), u_ang and u_dot padded to 3.
     """
     if ks is None:
@@ -535,6 +618,7 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     s1 = s2 = dr0 = dr1 = 0.0
     J00 = J01 = J02 = J10 = J11 = J12 = 0.0
     h_dot = []
+    ah = []                                   # A^T h_i = d (nu^T h_i) / d u_lin
     for (hx, hy, hz), k, (g, q, x0, x1, x2) in zip(h, ks, terms):
         p = nu0 * hx + nu1 * hy + nu2 * hz
         hk = hx if k == 0 else (hy if k == 1 else hz)
@@ -544,12 +628,14 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
         s2 += pp * ihk2
         tp = 2.0 * p
         if eye:
-            t0, t1, t2 = tp * hx, tp * hy, tp * hz
+            a = (hx, hy, hz)
         else:
             q0, q1, q2 = q
-            t0 = tp * (g[0] + C[0] * q0 + C[3] * q1 + C[6] * q2)
-            t1 = tp * (g[1] + C[1] * q0 + C[4] * q1 + C[7] * q2)
-            t2 = tp * (g[2] + C[2] * q0 + C[5] * q1 + C[8] * q2)
+            a = (g[0] + C[0] * q0 + C[3] * q1 + C[6] * q2,
+                 g[1] + C[1] * q0 + C[4] * q1 + C[7] * q2,
+                 g[2] + C[2] * q0 + C[5] * q1 + C[8] * q2)
+        ah.append(a)
+        t0, t1, t2 = tp * a[0], tp * a[1], tp * a[2]
         J00 += t0
         J01 += t1
         J02 += t2
@@ -566,6 +652,13 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     sigma2 = (s1 * inv_n, s2 * inv_n)
     J0 = (J00 * inv_n, J01 * inv_n, J02 * inv_n)
     J1 = (J10 * inv_n, J11 * inv_n, J12 * inv_n)
+    if mode:
+        ud = ([0.0, 0.0, 0.0] if mode == 1 else
+              _information_step(ah, info, u, ip[0], nu_max, sigma_des[0], *ip[1:]))
+        nrm = math.sqrt(ud[0] * ud[0] + ud[1] * ud[1] + ud[2] * ud[2])
+        sc = min(1.0, nu_dot_max / max(nrm, 1e-300))
+        return ((nu0, nu1, nu2), (om0, om1, om2), (w0, w1, w2),
+                (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot)
     e0 = k1 * (sigma_des[0] - sigma2[0]) - ff * dr0 * inv_n
     e1 = k1 * (sigma_des[1] - sigma2[1]) - ff * dr1 * inv_n
     # one line: J = [1; 1/h_k^2] j^T has rank 1 by construction (module docstring of law)

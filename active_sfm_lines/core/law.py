@@ -188,24 +188,25 @@ def info_gradient(u, A, h, info, power=INFO_POWER, floor=INFO_FLOOR):
     return 2.0 * s[..., None] * (M @ np.asarray(u, float)[..., None])[..., 0]
 
 
-def info_maximiser(M, u, nu_max):
-    """Maximiser of u^T M u on |u| <= nu_max: nu_max times the top eigenvector of M.
+def info_maximiser(M, u, nu_max, g=None):
+    """Maximiser of u^T M u on |u| <= nu_max: nu_max times the top eigenvector e of M.
 
-    The sign of the eigenvector is the one nearer to the current u (both give the same rate);
-    a top eigenvalue that is not simple (M = 0, or isotropic) keeps the direction of u.
-    ``nu_max`` may be an array (...,) of speeds.
+    ``g`` (..., n): for one line, M = g g^T is of rank 1 and e = g / |g| in closed form
+    (else numpy's eigh). The sign of e is the one nearer to the current u (both give the
+    same rate); a top eigenvalue that is not simple (gap <= 1e-9 max |M|: M = 0, isotropic)
+    keeps the direction of u. ``nu_max`` may be an array (...,) of speeds.
     """
     nu_max = np.asarray(nu_max, float)[..., None]
-    n = M.shape[-1]
-    if n == 1:
-        e = np.ones(M.shape[:-1])
-        gap = np.abs(M[..., 0])
+    if g is not None:
+        gn = np.linalg.norm(g, axis=-1, keepdims=True)
+        e = g / np.maximum(gn, 1e-300)
+        gap = gn[..., 0] ** 2
     else:
         ev, V = np.linalg.eigh(M)
         e = V[..., :, -1]
         gap = ev[..., -1] - ev[..., -2]
     un = np.linalg.norm(u, axis=-1, keepdims=True)
-    flat = gap <= 1e-9 * np.maximum(np.abs(M).max((-1, -2)) if n > 1 else gap, 1e-300)
+    flat = gap <= 1e-9 * np.maximum(np.abs(M).max((-1, -2)), 1e-300)
     keep = (flat & (un[..., 0] > 0))[..., None]
     e = np.where(keep, u / np.maximum(un, 1e-300), e)
     sgn = np.where(np.sum(e * u, -1, keepdims=True) < 0, -1.0, 1.0)
@@ -300,6 +301,9 @@ class ActiveLaw:
 
     The law integrates its own velocity state ``u_lin`` (nu in 6 dof, (vx, vy) on the base).
     """
+
+    #: variant -> the scalar kernel's mode
+    _MODES = {'bounded': 0, 'paper': 0, 'passive': 1, 'information': 2}
 
     def __init__(self, actuation=None, k1=1.0, k2=1.0, sigma_des=(0.1, 0.2),
                  variant='bounded', nu_max=1.0, nu_dot_max=5.0, rcond=1e-6, feedforward=True,
@@ -398,8 +402,8 @@ class ActiveLaw:
         :func:`kernels.law_command`, the same law on Python floats; batches, and any input it
         does not accept, take numpy.
         """
-        if self._scalar and self.variant != 'information':
-            out = self._command_scalar(h, chi_hat, k)
+        if self._scalar:
+            out = self._command_scalar(h, chi_hat, k, info)
             if out is not None:
                 return out
         h = check_unit('h', h, tol=1e-6)
@@ -443,7 +447,7 @@ class ActiveLaw:
         return {'nu': nu, 'omega': omega, 'u': np.concatenate([u_lin, u_ang], -1),
                 'u_lin_dot': u_dot, 'sigma2': sigma2, 'J': J, 'h_dot': h_dot}
 
-    def _command_scalar(self, h, chi_hat, k):
+    def _command_scalar(self, h, chi_hat, k, info=None):
         """:meth:`command` through the scalar kernel, or None if the input is not for it."""
         try:
             hl, cl = as_floats(h), as_floats(chi_hat)
@@ -452,6 +456,17 @@ class ActiveLaw:
         n = len(hl)
         if not 0 < n <= kernels.MAX_LINES or len(cl) != n:
             return None
+        mode = self._MODES[self.variant]
+        if mode == 2:
+            try:
+                il = [0.0] * n if info is None else as_floats(info)
+                if (len(il) != n or not all(type(v) is float and math.isfinite(v) and v >= 0
+                                            for v in il)):
+                    return None
+            except (TypeError, ValueError):
+                return None
+        else:
+            il = None
         try:       # n unit 3-vectors and n finite 3-vectors, else the numpy path raises
             for (x, y, z), (a, b, c) in zip(hl, cl):
                 if not (abs(x * x + y * y + z * z - 1.0) <= 1e-6 and math.isfinite(a + b + c)):
@@ -464,9 +479,8 @@ class ActiveLaw:
         nu, om, u_ang, ud, sigma2, J, h_dot = kernels.law_command(
             hl, cl, ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1, self.k2,
             self._sigma_des, self._sign, self.feedforward, self.nu_max, self.nu_dot_max,
-            self.rcond, 1e-12)
-        if self.variant == 'passive':
-            ud = (0.0, 0.0, 0.0)
+            self.rcond, 1e-12, mode, il,
+            (n_lin, self.info_power, self.info_floor, self.info_target, self.info_tau))
         # one array, cut into the outputs (views that do not overlap)
         flat = [*nu, *om, *u, *u_ang[:n_ang], *ud[:n_lin], *sigma2, *J[0][:n_lin],
                 *J[1][:n_lin]]
@@ -488,20 +502,21 @@ class ActiveLaw:
         speed), and limited to nu_dot_max by the caller.
         """
         info = np.zeros(h.shape[:-1]) if info is None else check_finite('info', info)
-        if info.shape != h.shape[:-1]:
-            raise ValueError(f'info must have shape {h.shape[:-1]}, got {info.shape}')
+        if info.shape != h.shape[:-1] or np.any(info < 0):
+            raise ValueError(f'info must be >= 0 of shape {h.shape[:-1]}, got {info!r}')
         w, _ = info_weights(info, self.info_power, self.info_floor)
         M = info_rate_matrix(A, h, w)
+        g = (h @ A)[..., 0, :] if h.shape[-2] == 1 else None     # one line: rank 1
+        e = info_maximiser(M, u, 1.0, g)
         speed = np.full(u.shape[:-1], self.nu_max)
         known = info_objective(info, self.info_power, self.info_floor) >= self.info_target
         if np.any(known):
-            # known lines: the least speed along the best direction that keeps the weighted
-            # rate at sigma_des[0]
-            e = info_maximiser(M, u, 1.0)
+            # the least-known line knows enough: the least speed along the same direction
+            # that keeps the weighted rate at sigma_des[0]
             r = np.einsum('...i,...ij,...j->...', e, M, e)
             hold = np.sqrt(self.sigma_des[0] / np.maximum(r, 1e-300))
             speed = np.where(known, np.minimum(self.nu_max, hold), speed)
-        d = info_maximiser(M, u, speed) - u
+        d = speed[..., None] * e - u
         nrm = np.linalg.norm(u, axis=-1, keepdims=True)
         at_limit = (nrm >= (1 - 1e-6) * self.nu_max) & (speed[..., None] >= self.nu_max)
         ut = u / np.maximum(nrm, 1e-300)

@@ -113,6 +113,65 @@ def format_table(summary):
         f"{f(ct['p95'], '.3f')} | {er['median']:.2e} | {er['p95']:.2e} | {er['max']:.2e} |"])
 
 
+def quantile_with_failures(conv_time, q):
+    """q-th percentile of convergence times where a failure (NaN) counts as never (+inf).
+
+    Linear interpolation as numpy's; None when the quantile falls among the failures.
+    """
+    ct = np.asarray(conv_time, float).ravel()
+    if not ct.size:
+        return None
+    big = np.where(np.isfinite(ct), ct, np.inf)
+    x = np.sort(big)
+    pos = q / 100.0 * (len(x) - 1)
+    lo, hi = int(np.floor(pos)), int(np.ceil(pos))
+    if not np.isfinite(x[hi]):
+        return None
+    return float(x[lo] + (pos - lo) * (x[hi] - x[lo]))
+
+
+def compare_summary(res):
+    """Summary of one law on a Monte Carlo batch (:class:`simulation.SimResult`).
+
+    Per line: failures (not below the threshold at the end), median and p95 of the
+    convergence time over all lines with failures as never (None: the quantile is a failure),
+    final error (median, p95, max); per run: path length int |nu| dt and effort
+    int |nu|^2 dt of the camera (median, p95), and the runs halted for divergence.
+    """
+    ct = res.convergence_time()
+    err = res.error[-1]
+    dt = np.diff(res.t)[:, None]
+    speed = np.linalg.norm(res.nu[:-1], axis=-1)            # each command held over its step
+    path = np.sum(speed * dt, 0)
+    effort = np.sum(speed ** 2 * dt, 0)
+    return {
+        'lines': int(ct.size), 'failures': int((~np.isfinite(ct)).sum()),
+        'convergence_time': {'median': quantile_with_failures(ct, 50),
+                             'p95': quantile_with_failures(ct, 95)},
+        'error': {'median': float(np.median(err)), 'p95': float(np.percentile(err, 95)),
+                  'max': float(np.max(err))},
+        'path_length': {'median': float(np.median(path)), 'p95': float(np.percentile(path, 95))},
+        'effort': {'median': float(np.median(effort)), 'p95': float(np.percentile(effort, 95))},
+        'diverged': int(np.isfinite(res.diverged_at).sum()),
+        'duration': float(res.t[-1]),
+    }
+
+
+def format_compare(rows):
+    """Markdown table of :func:`compare_summary` results: [(label, summary)]."""
+    def t(x, s):
+        return f"> {s['duration']:g}" if x is None else f'{x:.3f}'
+    out = ['| law | lines | failures | t_conv median (s) | t_conv p95 (s) | error median '
+           '| error p95 | path median (m) | effort median (m^2/s) |',
+           '|---|---|---|---|---|---|---|---|---|']
+    for lab, s in rows:
+        ct, er = s['convergence_time'], s['error']
+        out.append(f"| {lab} | {s['lines']} | {s['failures']} | {t(ct['median'], s)} | "
+                   f"{t(ct['p95'], s)} | {er['median']:.2e} | {er['p95']:.2e} | "
+                   f"{s['path_length']['median']:.2f} | {s['effort']['median']:.2f} |")
+    return '\n'.join(out)
+
+
 def write_json(path, obj):
     """Write a --json summary to ``path`` (creating its directory); no-op if path is falsy."""
     if path:

@@ -1,4 +1,4 @@
-"""ROS-free controller core: the planar eigenvalue-regulation law with safety around it.
+"""ROS-free controller core: the planar active law with safety around it.
 
 At each control period the ``controller`` node calls :meth:`Controller.step` with the current
 time; the core returns the planar base command u = (vx, vy, wz) (base_link) and a state:
@@ -10,7 +10,11 @@ time; the core returns the planar base command u = (vx, vy, wz) (base_link) and 
   ``accel_max`` along :meth:`control.ActiveLaw.informative_direction` up to ``start_speed``;
   then the law takes over with that velocity as its state.
 * ``active`` -- :meth:`control.ActiveLaw.command` on the measured normals and the estimated chi
-  of the ids present in both; (vx, vy) follow the law's own velocity state, bounded by the law
+  of the ids present in both, with the law's ``variant``: ``bounded`` or ``paper``
+  (eigenvalue regulation), ``passive`` (the start velocity kept) or ``information`` (the
+  least-known line's information grows fastest; the core accumulates each id's information
+  from the commands it sent, docs/information_law.md); (vx, vy) follow the law's own
+  velocity state, bounded by the law
   (|(vx, vy)| <= ``speed_max``, |d(vx, vy)/dt| <= ``accel_max``); wz is the law's hold term,
   bounded by ``wz_max`` and rate-limited by ``wz_accel_max``.
 * ``converged`` (if ``stop_on_convergence``: every line's estimate is steady, see
@@ -24,7 +28,7 @@ limit applies to every non-zero command.
 import numpy as np
 
 from .extrinsic import Extrinsic
-from .law import ActiveLaw, Planar
+from .law import ActiveLaw, LineInformation, Planar
 from .estimator import ConvergenceMonitor
 from .geometry import check_finite
 
@@ -61,6 +65,7 @@ class Controller:
         self.converged = {}
         self.u_lin_dot = None
         self.direction = None
+        self.info = {}                           # id -> (information Y (3, 3), last seen)
 
     # -- parameters -----------------------------------------------------------------------
     def set_params(self, **kw):
@@ -144,6 +149,28 @@ class Controller:
         a, b = (np.array(x) for x in zip(*sel))
         return h[a], chi[b], ni[a]
 
+    def _information(self, now, ids, h, chi, dt):
+        """Information levels of the lines (the ``information`` variant; else None).
+
+        Each id's information matrix (:class:`law.LineInformation`) is carried over the last
+        period with the command that was applied during it (self.u, through the extrinsic)
+        and this step's normals and estimates; ids unseen for 1 s are forgotten.
+        """
+        if self.law.variant != 'information':
+            self.info = {}
+            return None
+        ids = [int(i) for i in ids]
+        acc = LineInformation((len(ids),))
+        acc.Y = np.array([self.info.get(i, (np.zeros((3, 3)), now))[0] for i in ids])
+        if dt > 0:
+            law = self.law
+            nu = law.P @ self.u[:2] + law.Q @ self.u[2:]
+            om = law.S @ self.u[2:]
+            acc.update(h, chi, nu, om, dt)
+        self.info = {i: v for i, v in self.info.items() if now - v[1] <= 1.0}
+        self.info.update({i: (Y, now) for i, Y in zip(ids, acc.Y)})
+        return acc.smallest(h)
+
     def stop(self, state='waiting'):
         """Zero the command and enter ``state`` (a later step restarts from rest if waiting)."""
         self.state = state
@@ -179,6 +206,7 @@ class Controller:
             if self.t_motion is None:
                 self.t_motion = now
         if self.state == 'starting':
+            self._information(now, ids, h, chi, dt)
             speed = min(self.start_speed, np.linalg.norm(self.u[:2]) + self.accel_max * dt)
             self.u = np.array([*(speed * self.direction), 0.0])
             if speed >= self.start_speed - 1e-12:
@@ -189,7 +217,8 @@ class Controller:
         if dt > 0 and self.u_lin_dot is not None:
             # integrate the law's velocity state over the period that actually elapsed
             self.law.advance(self.u_lin_dot, dt)
-        cmd = self.law.command(h, chi)
+        level = self._information(now, ids, h, chi, dt)
+        cmd = self.law.command(h, chi, info=level)
         self.u_lin_dot = np.asarray(cmd['u_lin_dot'], float)
         u = np.asarray(cmd['u'], float)
         if not np.all(np.isfinite(u)):

@@ -20,6 +20,7 @@ import math
 
 from ..core.estimator import Estimator
 from ..core.extrinsic import Extrinsic
+from ..core.law import VARIANTS
 from ..core.supervisor import Controller
 from ..sim.world import SimCamera, DEFAULT_K, SimWorld
 from ..vision.tracker import TrackerParams
@@ -167,8 +168,11 @@ CONTROLLER_CORE = (
     Param('sigma_des', _floats(_arg(Controller, 'sigma_des')),
           'target eigenvalues [sigma_1^2, sigma_2^2] of Omega Omega^T (positive, ascending)'),
     Param('variant', _arg(Controller, 'variant'),
-          "law variant: 'bounded' (damped null space, |nu| bounded) or 'paper' (as printed)",
-          choices=('bounded', 'paper')),
+          "law variant: 'bounded' (eigenvalue regulation, damped null space, |nu| bounded), "
+          "'paper' (eq. control_law as printed), 'passive' (constant velocity in the start "
+          "direction, same hold, limits and stops) or 'information' (the least-known line's "
+          'information grows fastest, docs/information_law.md)',
+          choices=VARIANTS),
     Param('speed_max', _arg(Controller, 'speed_max'),
           'bound on the base speed |(vx, vy)| (m/s)', 1e-3, 5.0),
     Param('accel_max', _arg(Controller, 'accel_max'),
