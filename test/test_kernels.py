@@ -183,6 +183,53 @@ def test_law_kernel_matches_numpy(planar, variant):
     assert limited > 10              # the tangent-plane branch was exercised
 
 
+@pytest.mark.parametrize('planar', [False, True])
+@pytest.mark.parametrize('variant', ['passive', 'information'])
+def test_law_kernel_matches_numpy_for_passive_and_information(planar, variant):
+    """Both paths agree over sequences of command + advance (passive, information).
+
+    The information levels cross info_target (the hand-over, latched at advance) and the
+    speed bound is reached.
+
+    nu_max = 0.4: after the hand-over the bounded law then slows down (sigma_1^2 = 0.16 is
+    above every line's best reachable value). Below that (0.3, say) it would be on its
+    tangent-plane branch with u almost parallel to h, where J T is nearly zero and its
+    pseudo-inverse amplifies round-off (a property of the bounded law itself, not compared
+    here).
+    """
+    rng = np.random.default_rng(21 + planar)
+    worst, handed, limited = 0.0, 0, 0
+    for trial in range(60):
+        n = int(rng.integers(1, 5))
+        h = _unit(rng, n)
+        chi = np.cross(h, rng.normal(size=(n, 3)))
+        a_max = float(rng.choice([0.5, 5.0]))
+        laws = [ActiveLaw(Planar() if planar else None, variant=variant, nu_max=0.4,
+                          nu_dot_max=a_max) for _ in range(2)]
+        laws[1].use_kernels = False
+        u0 = rng.normal(size=2 if planar else 3)
+        u0 *= (0.4 if trial % 3 == 0 else rng.uniform(0.0, 0.6)) / np.linalg.norm(u0)
+        for law in laws:
+            law.reset(u0)
+        info = rng.uniform(0, 0.2, n) * (trial % 2)
+        for step in range(6):
+            ca, cb = (law.command(h, chi, None, info) for law in laws)
+            assert ca.keys() == cb.keys()
+            for key in cb:
+                assert ca[key].shape == cb[key].shape, key
+                scale = 1.0 + np.max(np.abs(cb[key]))
+                worst = max(worst, float(np.max(np.abs(ca[key] - cb[key]))) / scale)
+            limited += int(np.linalg.norm(laws[1].u_lin) >= 0.4 - 1e-9)
+            for law, c in zip(laws, (ca, cb)):
+                law.advance(c['u_lin_dot'], 0.05)
+            assert laws[0]._known == bool(laws[1]._known)
+            info = info + rng.uniform(0, 0.1, n)
+        handed += bool(laws[1]._known)
+    assert worst < 1e-9
+    if variant == 'information':
+        assert 10 < handed < 60 and limited > 20
+
+
 def test_law_kernel_bad_input_raises_as_numpy():
     law = ActiveLaw()
     law.reset(np.full(3, 0.2))

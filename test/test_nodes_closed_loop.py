@@ -38,3 +38,13 @@ def test_one_line_converges_below_0_01_within_8_s():
 def test_three_lines_each_below_0_02_within_10_s():
     rec = run_loop(10.4, sim={'n_lines': 3})
     _check(rec, 3, 10.0, 0.02)
+
+
+def test_information_variant_one_line_converges_below_0_01_within_8_s():
+    rec = run_loop(8.4, sim={'n_lines': 1}, controller={'variant': 'information'})
+    _check(rec, 1, 8.0, 0.01)
+
+
+def test_information_variant_three_lines_each_below_0_02_within_10_s():
+    rec = run_loop(10.4, sim={'n_lines': 3}, controller={'variant': 'information'})
+    _check(rec, 3, 10.0, 0.02)

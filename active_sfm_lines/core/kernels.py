@@ -463,18 +463,20 @@ def _top_eig3(m00, m01, m02, m11, m12, m22):
     return e1, e1 - e2, _eigvec(m00, m01, m02, m11, m12, m22, e1)
 
 
-def _information_step(ah, info, u, n_lin, nu_max, sigma0, power, floor, target, tau):
+def info_objective(info, power, floor):
+    """law.info_objective on floats: (mean (lam_i + floor)^-p)^(-1/p)."""
+    return (sum((v + floor) ** -power for v in info) / len(info)) ** (-1.0 / power)
+
+
+def _information_step(ah, info, u, n_lin, nu_max, power, floor, tau):
     """u_dot of the information law on floats (ActiveLaw._information_step); u padded to 3.
 
-    ah: A^T h_i per line (padded 3-tuples), info: the lines' information levels.
+    ah: A^T h_i per line (padded 3-tuples), info: the lines' information levels (>= 0).
     """
     x = [v + floor for v in info]
-    if not all(v > 0.0 and math.isfinite(v) for v in x):
-        raise ValueError('line information must be finite and >= 0')
     m = min(x)
     r = [(m / v) ** (power + 1.0) for v in x]
     sr = sum(r)
-    phi = (sum(v ** -power for v in x) / len(x)) ** (-1.0 / power)
     M00 = M01 = M02 = M11 = M12 = M22 = 0.0
     for (a0, a1, a2), ri in zip(ah, r):
         w = ri / sr
@@ -500,14 +502,8 @@ def _information_step(ah, info, u, n_lin, nu_max, sigma0, power, floor, target, 
         e = (u0 / un, u1 / un, u2 / un)
     if e[0] * u0 + e[1] * u1 + e[2] * u2 < 0.0:
         e = (-e[0], -e[1], -e[2])
-    speed = nu_max
-    if phi >= target:
-        Me = (M00 * e[0] + M01 * e[1] + M02 * e[2], M01 * e[0] + M11 * e[1] + M12 * e[2],
-              M02 * e[0] + M12 * e[1] + M22 * e[2])
-        rate = e[0] * Me[0] + e[1] * Me[1] + e[2] * Me[2]
-        speed = min(nu_max, math.sqrt(sigma0 / max(rate, 1e-300)))
-    d = [speed * e[0] - u0, speed * e[1] - u1, speed * e[2] - u2]
-    if un >= (1 - 1e-6) * nu_max and speed >= nu_max:
+    d = [nu_max * e[0] - u0, nu_max * e[1] - u1, nu_max * e[2] - u2]
+    if un >= (1 - 1e-6) * nu_max:
         t0, t1, t2 = u0 / un, u1 / un, u2 / un
         c = t0 * d[0] + t1 * d[1] + t2 * d[2]
         d = [d[0] - c * t0, d[1] - c * t1, d[2] - c * t2]
@@ -524,8 +520,10 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     9-tuples. Zero padding is exact: padded columns give zero rows and columns in G and J,
     which the pseudo-inverses leave at zero. ``mode``: 0 the eigenvalue law (bounded or
     paper by ``sign``), 1 passive (u_dot = 0), 2 information (``info``: the lines' levels,
-    ``ip``: (n_lin, power, floor, target, tau)). Returns (nu, omega, u_ang, u_dot, sigma2,
-    (J0, J1), h_dot per line), u_ang and u_dot padded to 3.
+    ``ip``: (n_lin, power, floor, target, tau, handed over already); once handed over, or
+    when the soft minimum of ``info`` reaches target, the bounded eigenvalue law).
+    Returns (nu, omega, u_ang, u_dot, sigma2, (J0, J1), h_dot per line, handed over),
+    u_ang and u_dot padded to 3.
     """
     if ks is None:
         ks = [a.index(max(a)) for a in (list(map(abs, v)) for v in h)]
@@ -652,13 +650,18 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     sigma2 = (s1 * inv_n, s2 * inv_n)
     J0 = (J00 * inv_n, J01 * inv_n, J02 * inv_n)
     J1 = (J10 * inv_n, J11 * inv_n, J12 * inv_n)
-    if mode:
+    known = False
+    if mode == 2:
+        n_lin, power, floor, target, tau, known = ip
+        known = known or info_objective(info, power, floor) >= target
+        sign = -1.0                               # after the hand-over: the bounded law
+    if mode == 1 or (mode == 2 and not known):
         ud = ([0.0, 0.0, 0.0] if mode == 1 else
-              _information_step(ah, info, u, ip[0], nu_max, sigma_des[0], *ip[1:]))
+              _information_step(ah, info, u, n_lin, nu_max, power, floor, tau))
         nrm = math.sqrt(ud[0] * ud[0] + ud[1] * ud[1] + ud[2] * ud[2])
         sc = min(1.0, nu_dot_max / max(nrm, 1e-300))
         return ((nu0, nu1, nu2), (om0, om1, om2), (w0, w1, w2),
-                (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot)
+                (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot, known)
     e0 = k1 * (sigma_des[0] - sigma2[0]) - ff * dr0 * inv_n
     e1 = k1 * (sigma_des[1] - sigma2[1]) - ff * dr1 * inv_n
     # one line: J = [1; 1/h_k^2] j^T has rank 1 by construction (module docstring of law)
@@ -686,7 +689,7 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     nrm = math.sqrt(ud[0] * ud[0] + ud[1] * ud[1] + ud[2] * ud[2])
     sc = min(1.0, nu_dot_max / max(nrm, 1e-300))
     return ((nu0, nu1, nu2), (om0, om1, om2), (w0, w1, w2),
-            (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot)
+            (ud[0] * sc, ud[1] * sc, ud[2] * sc), sigma2, (J0, J1), h_dot, known)
 
 
 def chi_lines(h_hat, ks, chi_ab):

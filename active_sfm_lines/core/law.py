@@ -130,8 +130,8 @@ INFO_POWER = 8.0
 #: Information (m^2/s, the unit of int (nu^T h)^2 dt) added to every line's before weighting,
 #: so that lines that have seen nothing yet share the weight equally.
 INFO_FLOOR = 0.1
-#: Information (m^2/s) of the least-known line (soft minimum) above which the information law
-#: stops pushing: the weighted rate is then held at sigma_des[0] (the eigenvalue law's target).
+#: Information (m^2/s) of the least-known line (soft minimum) at which the information law
+#: hands over to the eigenvalue regulation (the bounded variant, sigma_des), for good.
 INFO_TARGET = 0.3
 #: Time constant (s) of the information law's approach to the maximiser, below the
 #: acceleration bound (the approach is at nu_dot_max until within nu_dot_max * INFO_TAU).
@@ -386,6 +386,9 @@ class ActiveLaw:
         if u.shape[-1] != self.actuation.n_lin:
             raise ValueError(f'initial velocity must have {self.actuation.n_lin} components')
         self.u_lin = u.copy()
+        # information variant: latched once the least-known line had info_target (advance)
+        self._known = self._known_next = (np.zeros(u.shape[:-1], bool) if u.ndim > 1
+                                          else False)
         self._choose_path()
 
     def command(self, h, chi_hat, k=None, info=None):
@@ -434,14 +437,20 @@ class ActiveLaw:
         if self.variant == 'passive':
             u_dot = np.zeros_like(u_lin)
         elif self.variant == 'information':
+            info = np.zeros(h.shape[:-1]) if info is None else check_finite('info', info)
+            if info.shape != h.shape[:-1] or np.any(info < 0):
+                raise ValueError(f'info must be >= 0 of shape {h.shape[:-1]}, got {info!r}')
+            # hand over to the eigenvalue regulation once the least-known line is known
+            known = self._known | (info_objective(info, self.info_power, self.info_floor)
+                                   >= self.info_target)
+            self._known_next = known
             u_dot = self._information_step(u_lin, A, h, info)
+            if np.any(known):
+                ub = self._eigen_step(u_lin, u, J, Jp, sigma2, drift, -1.0)
+                u_dot = np.where(np.asarray(known)[..., None], ub, u_dot)
         else:
-            e = self.k1 * (self.sigma_des - sigma2) - self.feedforward * drift
-            N = np.eye(J.shape[-1]) - Jp @ J
-            s = 1.0 if self.variant == 'paper' else -1.0
-            u_dot = (Jp @ e[..., None] + s * self.k2 * (N @ u))[..., 0]
-            if np.isfinite(self.nu_max):
-                u_dot = self._respect_speed_limit(u_lin, u_dot, J, e)
+            u_dot = self._eigen_step(u_lin, u, J, Jp, sigma2, drift,
+                                     1.0 if self.variant == 'paper' else -1.0)
         nrm = np.linalg.norm(u_dot, axis=-1, keepdims=True)
         u_dot = u_dot * np.minimum(1.0, self.nu_dot_max / np.maximum(nrm, 1e-300))
         return {'nu': nu, 'omega': omega, 'u': np.concatenate([u_lin, u_ang], -1),
@@ -476,11 +485,14 @@ class ActiveLaw:
         ks = None if k is None else np.broadcast_to(np.asarray(k, np.intp), (n,)).tolist()
         u = self.u_lin.tolist()
         n_lin, n_ang = len(u), self._n_ang
-        nu, om, u_ang, ud, sigma2, J, h_dot = kernels.law_command(
+        nu, om, u_ang, ud, sigma2, J, h_dot, known = kernels.law_command(
             hl, cl, ks, u + [0.0] * (3 - n_lin), *self._pad, self.k1, self.k2,
             self._sigma_des, self._sign, self.feedforward, self.nu_max, self.nu_dot_max,
             self.rcond, 1e-12, mode, il,
-            (n_lin, self.info_power, self.info_floor, self.info_target, self.info_tau))
+            (n_lin, self.info_power, self.info_floor, self.info_target, self.info_tau,
+             bool(self._known)))
+        if mode == 2:
+            self._known_next = known
         # one array, cut into the outputs (views that do not overlap)
         flat = [*nu, *om, *u, *u_ang[:n_ang], *ud[:n_lin], *sigma2, *J[0][:n_lin],
                 *J[1][:n_lin]]
@@ -493,32 +505,30 @@ class ActiveLaw:
                 'sigma2': a[i + n_lin:j], 'J': a[j:j + 2 * n_lin].reshape(2, n_lin),
                 'h_dot': a[j + 2 * n_lin:].reshape(n, 3)}
 
+    def _eigen_step(self, u_lin, u, J, Jp, sigma2, drift, s):
+        """u_dot of eq. (control_law), null-space sign s (+1 as printed, -1 bounded)."""
+        e = self.k1 * (self.sigma_des - sigma2) - self.feedforward * drift
+        N = np.eye(J.shape[-1]) - Jp @ J
+        u_dot = (Jp @ e[..., None] + s * self.k2 * (N @ u))[..., 0]
+        if np.isfinite(self.nu_max):
+            u_dot = self._respect_speed_limit(u_lin, u_dot, J, e)
+        return u_dot
+
     def _information_step(self, u, A, h, info):
         """u_dot of the information law (numpy): toward the maximiser of the weighted rate.
 
-        Weights from ``info`` (zeros if None), M = A^T G A, target u* = nu_max e_top(M) with
-        the sign nearer to u; u_dot = (u* - u) / INFO_TAU, projected on the tangent plane of
-        the sphere |u| = nu_max when at the speed bound (the direction then turns at constant
-        speed), and limited to nu_dot_max by the caller.
+        Weights from ``info`` (checked by the caller), M = A^T G A, target u* = nu_max
+        e_top(M) (:func:`info_maximiser`; one line: e = A^T h / |A^T h|) with the sign nearer
+        to u; u_dot = (u* - u) / info_tau, projected on the tangent plane of the sphere
+        |u| = nu_max when at the speed bound (the direction then turns at constant speed),
+        and limited to nu_dot_max by the caller.
         """
-        info = np.zeros(h.shape[:-1]) if info is None else check_finite('info', info)
-        if info.shape != h.shape[:-1] or np.any(info < 0):
-            raise ValueError(f'info must be >= 0 of shape {h.shape[:-1]}, got {info!r}')
         w, _ = info_weights(info, self.info_power, self.info_floor)
         M = info_rate_matrix(A, h, w)
         g = (h @ A)[..., 0, :] if h.shape[-2] == 1 else None     # one line: rank 1
-        e = info_maximiser(M, u, 1.0, g)
-        speed = np.full(u.shape[:-1], self.nu_max)
-        known = info_objective(info, self.info_power, self.info_floor) >= self.info_target
-        if np.any(known):
-            # the least-known line knows enough: the least speed along the same direction
-            # that keeps the weighted rate at sigma_des[0]
-            r = np.einsum('...i,...ij,...j->...', e, M, e)
-            hold = np.sqrt(self.sigma_des[0] / np.maximum(r, 1e-300))
-            speed = np.where(known, np.minimum(self.nu_max, hold), speed)
-        d = speed[..., None] * e - u
+        d = info_maximiser(M, u, self.nu_max, g) - u
         nrm = np.linalg.norm(u, axis=-1, keepdims=True)
-        at_limit = (nrm >= (1 - 1e-6) * self.nu_max) & (speed[..., None] >= self.nu_max)
+        at_limit = nrm >= (1 - 1e-6) * self.nu_max
         ut = u / np.maximum(nrm, 1e-300)
         d = np.where(at_limit, d - ut * np.sum(ut * d, -1, keepdims=True), d)
         return d / self.info_tau
@@ -555,7 +565,11 @@ class ActiveLaw:
         return np.where(at_limit[..., None], tang, u_dot)
 
     def advance(self, u_lin_dot, dt):
-        """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max."""
+        """Integrate the velocity state one step (explicit Euler), with |u_lin| <= nu_max.
+
+        Also commits the information variant's hand-over decided by the last command.
+        """
+        self._known = self._known_next
         if self._scalar:                                               # one camera: floats
             d = as_floats(u_lin_dot)
             u = self.u_lin.tolist()
