@@ -140,26 +140,29 @@ def test_information_law_checks_its_inputs():
         ctl.ActiveLaw(info_power=0.0)
 
 
-def test_information_hands_over_to_the_bounded_law_once_known():
-    rng = np.random.default_rng(2)
-    h = _unit(rng, 2)
-    chi = np.cross(h, rng.normal(size=(2, 3)))
-    u0 = np.array([0.3, -0.2, 0.1])
-    laws = {v: ctl.ActiveLaw(variant=v) for v in ('information', 'bounded')}
-    for law in laws.values():
-        law.reset(u0)
-    low = laws['information'].command(h, chi, info=np.zeros(2))
-    b = laws['bounded'].command(h, chi)
-    assert not np.allclose(low['u_lin_dot'], b['u_lin_dot'])
-    high = laws['information'].command(h, chi, info=np.full(2, 10.0))
-    assert np.allclose(high['u_lin_dot'], b['u_lin_dot'])
-    # latched at advance: information dropping again does not hand back
-    laws['information'].advance(high['u_lin_dot'], 0.0)
-    again = laws['information'].command(h, chi, info=np.zeros(2))
-    assert np.allclose(again['u_lin_dot'], b['u_lin_dot'])
-    laws['information'].reset(u0)
-    assert np.allclose(laws['information'].command(h, chi, info=np.zeros(2))['u_lin_dot'],
-                       low['u_lin_dot'])
+def test_information_law_holds_sigma_des_once_the_least_known_line_is_known():
+    """6 dof, one line: full speed along h, then (latched) sigma_1^2 held at sigma_des[0]."""
+    h = np.array([[0.0, 0.6, 0.8]])
+    chi = np.array([[0.5, 0.0, 0.0]])
+    for use in (True, False):
+        law = ctl.ActiveLaw(variant='information', nu_max=1.0, nu_dot_max=5.0)
+        law.use_kernels = use
+        law.reset(np.array([0.3, 0.0, 0.1]))
+        for _ in range(200):
+            c = law.command(h, chi, info=np.zeros(1))
+            law.advance(c['u_lin_dot'], 0.005)
+        assert np.allclose(law.u_lin, h[0], atol=1e-6)          # the orbit's velocity
+        assert not law._known
+        c = law.command(h, chi, info=np.array([ctl.INFO_TARGET]))
+        law.advance(c['u_lin_dot'], 0.005)
+        assert law._known
+        for _ in range(200):                                    # latched: info back to 0
+            c = law.command(h, chi, info=np.zeros(1))
+            law.advance(c['u_lin_dot'], 0.005)
+        assert np.allclose(law.u_lin, np.sqrt(0.1) * h[0], atol=1e-6)
+        assert np.isclose(c['sigma2'][0], 0.1, atol=1e-6)
+        law.reset(np.array([0.3, 0.0, 0.1]))
+        assert not law._known
 
 
 @pytest.mark.parametrize('base', ['6dof', 'planar'])

@@ -188,14 +188,8 @@ def test_law_kernel_matches_numpy(planar, variant):
 def test_law_kernel_matches_numpy_for_passive_and_information(planar, variant):
     """Both paths agree over sequences of command + advance (passive, information).
 
-    The information levels cross info_target (the hand-over, latched at advance) and the
-    speed bound is reached.
-
-    nu_max = 0.4: after the hand-over the bounded law then slows down (sigma_1^2 = 0.16 is
-    above every line's best reachable value). Below that (0.3, say) it would be on its
-    tangent-plane branch with u almost parallel to h, where J T is nearly zero and its
-    pseudo-inverse amplifies round-off (a property of the bounded law itself, not compared
-    here).
+    The information levels cross info_target (the speed then held down, latched at advance)
+    and the speed bound is reached.
     """
     rng = np.random.default_rng(21 + planar)
     worst, handed, limited = 0.0, 0, 0

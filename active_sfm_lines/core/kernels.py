@@ -468,10 +468,11 @@ def info_objective(info, power, floor):
     return (sum((v + floor) ** -power for v in info) / len(info)) ** (-1.0 / power)
 
 
-def _information_step(ah, info, u, n_lin, nu_max, power, floor, tau):
+def _information_step(ah, info, u, n_lin, nu_max, power, floor, tau, known, sigma0):
     """u_dot of the information law on floats (ActiveLaw._information_step); u padded to 3.
 
-    ah: A^T h_i per line (padded 3-tuples), info: the lines' information levels (>= 0).
+    ah: A^T h_i per line (padded 3-tuples), info: the lines' information levels (>= 0);
+    ``known``: hold the weighted rate at sigma0 instead of driving at nu_max.
     """
     x = [v + floor for v in info]
     m = min(x)
@@ -502,8 +503,14 @@ def _information_step(ah, info, u, n_lin, nu_max, power, floor, tau):
         e = (u0 / un, u1 / un, u2 / un)
     if e[0] * u0 + e[1] * u1 + e[2] * u2 < 0.0:
         e = (-e[0], -e[1], -e[2])
-    d = [nu_max * e[0] - u0, nu_max * e[1] - u1, nu_max * e[2] - u2]
-    if un >= (1 - 1e-6) * nu_max:
+    speed = nu_max
+    if known:
+        Me = (M00 * e[0] + M01 * e[1] + M02 * e[2], M01 * e[0] + M11 * e[1] + M12 * e[2],
+              M02 * e[0] + M12 * e[1] + M22 * e[2])
+        rate = e[0] * Me[0] + e[1] * Me[1] + e[2] * Me[2]
+        speed = min(nu_max, math.sqrt(sigma0 / max(rate, 1e-300)))
+    d = [speed * e[0] - u0, speed * e[1] - u1, speed * e[2] - u2]
+    if un >= (1 - 1e-6) * nu_max and speed >= nu_max:
         t0, t1, t2 = u0 / un, u1 / un, u2 / un
         c = t0 * d[0] + t1 * d[1] + t2 * d[2]
         d = [d[0] - c * t0, d[1] - c * t1, d[2] - c * t2]
@@ -520,10 +527,10 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     9-tuples. Zero padding is exact: padded columns give zero rows and columns in G and J,
     which the pseudo-inverses leave at zero. ``mode``: 0 the eigenvalue law (bounded or
     paper by ``sign``), 1 passive (u_dot = 0), 2 information (``info``: the lines' levels,
-    ``ip``: (n_lin, power, floor, target, tau, handed over already); once handed over, or
-    when the soft minimum of ``info`` reaches target, the bounded eigenvalue law).
-    Returns (nu, omega, u_ang, u_dot, sigma2, (J0, J1), h_dot per line, handed over),
-    u_ang and u_dot padded to 3.
+    ``ip``: (n_lin, power, floor, target, tau, known already); known once the soft minimum
+    of ``info`` reached target: the weighted rate is then held at sigma_des[0]).
+    Returns (nu, omega, u_ang, u_dot, sigma2, (J0, J1), h_dot per line, known), u_ang and
+    u_dot padded to 3.
     """
     if ks is None:
         ks = [a.index(max(a)) for a in (list(map(abs, v)) for v in h)]
@@ -651,13 +658,14 @@ def law_command(h, chi, ks, u, P, Q, S, k1, k2, sigma_des, sign, ff, nu_max, nu_
     J0 = (J00 * inv_n, J01 * inv_n, J02 * inv_n)
     J1 = (J10 * inv_n, J11 * inv_n, J12 * inv_n)
     known = False
-    if mode == 2:
-        n_lin, power, floor, target, tau, known = ip
-        known = known or info_objective(info, power, floor) >= target
-        sign = -1.0                               # after the hand-over: the bounded law
-    if mode == 1 or (mode == 2 and not known):
-        ud = ([0.0, 0.0, 0.0] if mode == 1 else
-              _information_step(ah, info, u, n_lin, nu_max, power, floor, tau))
+    if mode:
+        if mode == 1:
+            ud = [0.0, 0.0, 0.0]
+        else:
+            n_lin, power, floor, target, tau, known = ip
+            known = known or info_objective(info, power, floor) >= target
+            ud = _information_step(ah, info, u, n_lin, nu_max, power, floor, tau, known,
+                                   sigma_des[0])
         nrm = math.sqrt(ud[0] * ud[0] + ud[1] * ud[1] + ud[2] * ud[2])
         sc = min(1.0, nu_dot_max / max(nrm, 1e-300))
         return ((nu0, nu1, nu2), (om0, om1, om2), (w0, w1, w2),

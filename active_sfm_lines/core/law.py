@@ -130,8 +130,8 @@ INFO_POWER = 8.0
 #: Information (m^2/s, the unit of int (nu^T h)^2 dt) added to every line's before weighting,
 #: so that lines that have seen nothing yet share the weight equally.
 INFO_FLOOR = 0.1
-#: Information (m^2/s) of the least-known line (soft minimum) at which the information law
-#: hands over to the eigenvalue regulation (the bounded variant, sigma_des), for good.
+#: Information (m^2/s) of the least-known line (soft minimum) from which on the information law
+#: holds its weighted rate at sigma_des[0] (the least speed along its direction), for good.
 INFO_TARGET = 0.3
 #: Time constant (s) of the information law's approach to the maximiser, below the
 #: acceleration bound (the approach is at nu_dot_max until within nu_dot_max * INFO_TAU).
@@ -440,14 +440,11 @@ class ActiveLaw:
             info = np.zeros(h.shape[:-1]) if info is None else check_finite('info', info)
             if info.shape != h.shape[:-1] or np.any(info < 0):
                 raise ValueError(f'info must be >= 0 of shape {h.shape[:-1]}, got {info!r}')
-            # hand over to the eigenvalue regulation once the least-known line is known
+            # once the least-known line knows enough, the speed is held down (latched)
             known = self._known | (info_objective(info, self.info_power, self.info_floor)
                                    >= self.info_target)
             self._known_next = known
-            u_dot = self._information_step(u_lin, A, h, info)
-            if np.any(known):
-                ub = self._eigen_step(u_lin, u, J, Jp, sigma2, drift, -1.0)
-                u_dot = np.where(np.asarray(known)[..., None], ub, u_dot)
+            u_dot = self._information_step(u_lin, A, h, info, known)
         else:
             u_dot = self._eigen_step(u_lin, u, J, Jp, sigma2, drift,
                                      1.0 if self.variant == 'paper' else -1.0)
@@ -514,21 +511,29 @@ class ActiveLaw:
             u_dot = self._respect_speed_limit(u_lin, u_dot, J, e)
         return u_dot
 
-    def _information_step(self, u, A, h, info):
+    def _information_step(self, u, A, h, info, known):
         """u_dot of the information law (numpy): toward the maximiser of the weighted rate.
 
-        Weights from ``info`` (checked by the caller), M = A^T G A, target u* = nu_max
-        e_top(M) (:func:`info_maximiser`; one line: e = A^T h / |A^T h|) with the sign nearer
-        to u; u_dot = (u* - u) / info_tau, projected on the tangent plane of the sphere
-        |u| = nu_max when at the speed bound (the direction then turns at constant speed),
-        and limited to nu_dot_max by the caller.
+        Weights from ``info`` (checked by the caller), M = A^T G A, direction e = e_top(M)
+        (:func:`info_maximiser`; one line: e = A^T h / |A^T h|) with the sign nearer to u,
+        target u* = speed e: speed nu_max, or where ``known`` the least speed that keeps the
+        weighted rate e^T M e speed^2 at sigma_des[0] (at most nu_max). u_dot = (u* - u) /
+        info_tau, projected on the tangent plane of the sphere |u| = nu_max when at the speed
+        bound and aiming at it (the direction then turns at constant speed), and limited to
+        nu_dot_max by the caller.
         """
         w, _ = info_weights(info, self.info_power, self.info_floor)
         M = info_rate_matrix(A, h, w)
         g = (h @ A)[..., 0, :] if h.shape[-2] == 1 else None     # one line: rank 1
-        d = info_maximiser(M, u, self.nu_max, g) - u
+        e = info_maximiser(M, u, 1.0, g)
+        speed = np.full(u.shape[:-1], self.nu_max)
+        if np.any(known):
+            r = np.einsum('...i,...ij,...j->...', e, M, e)
+            hold = np.sqrt(self.sigma_des[0] / np.maximum(r, 1e-300))
+            speed = np.where(known, np.minimum(self.nu_max, hold), speed)
+        d = speed[..., None] * e - u
         nrm = np.linalg.norm(u, axis=-1, keepdims=True)
-        at_limit = nrm >= (1 - 1e-6) * self.nu_max
+        at_limit = (nrm >= (1 - 1e-6) * self.nu_max) & (speed[..., None] >= self.nu_max)
         ut = u / np.maximum(nrm, 1e-300)
         d = np.where(at_limit, d - ut * np.sum(ut * d, -1, keepdims=True), d)
         return d / self.info_tau
