@@ -45,3 +45,29 @@ def test_convergence_time_definition():
     ct = convergence_time(t, err)
     assert ct[0] == 1.5                        # first time after which it stays below 0.01
     assert np.isnan(ct[1])                     # never below: not converged
+
+
+def test_montecarlo_compare_runs_every_variant_on_the_same_lines(tmp_path, capsys):
+    js = tmp_path / 'cmp.json'
+    assert main(['montecarlo', '--compare', '--runs', '6', '--duration', '2', '--nu0', '1',
+                 '--json', str(js)]) == 0
+    out = capsys.readouterr().out
+    assert 'passive / information time to 0.01' in out and '| information |' in out
+    s = json.loads(js.read_text())
+    assert set(s['variants']) == {'passive', 'bounded', 'paper', 'information'}
+    for v in s['variants'].values():
+        assert v['lines'] == 6 and 0 <= v['failures'] <= 6
+        assert set(v) >= {'convergence_time', 'error', 'path_length', 'effort', 'diverged'}
+    # passive: constant speed nu0 for the whole run
+    assert abs(s['variants']['passive']['path_length']['median'] - 2.0) < 1e-9
+    assert abs(s['variants']['passive']['effort']['median'] - 2.0) < 1e-9
+    assert main(['montecarlo', '--compare', '--variants', 'passive,fast', '--runs', '2']) == 2
+    assert 'fast' in capsys.readouterr().err
+
+
+def test_quantiles_count_failures_as_never():
+    from active_sfm_lines.core.metrics import quantile_with_failures
+    ct = np.array([0.1, 0.2, 0.3, np.nan])
+    assert quantile_with_failures(ct, 50) == 0.25
+    assert quantile_with_failures(ct, 95) is None
+    assert quantile_with_failures(ct[:3], 100) == 0.3
