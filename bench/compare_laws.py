@@ -6,7 +6,7 @@ planar / three lines (nu0 = nu_max = 1 m/s), noise-free and with the closed-loop
 (2e-4 rad on h, 2 % on each twist component) under the paper's observer (alpha = 2000) and
 under the estimator node's gain schedule (alpha 300 -> 5); with ``--filter`` also with the
 line filter as the estimator (slow: one EKF per run). Writes one JSON per setting and
-``compare.md``, the tables of the README.
+``compare.md``, the tables of the README (``--render``: only the tables, from the JSONs).
 """
 
 import argparse
@@ -42,27 +42,59 @@ def run(args, path):
         return buf.getvalue(), json.load(f), time.time() - t0
 
 
+ORDER = ('passive', 'bounded', 'paper', 'information')
+
+
+def table(setting_rows):
+    """One markdown table of a setting: [(scenario name, JSON of montecarlo --compare)]."""
+    def t(x, s):
+        return f"> {s['duration']:g}" if x is None else f'{x:.3f}'
+    out = ['| case | law | lines | failures | t_conv median (s) | t_conv p95 (s) | error median '
+           '| error p95 | path (m) | effort (m^2/s) |',
+           '|---|---|---|---|---|---|---|---|---|---|']
+    for cname, js in setting_rows:
+        for v in ORDER:
+            s = js['variants'].get(v)
+            if s is None:
+                continue
+            ct, er = s['convergence_time'], s['error']
+            name = f'**{v}**' if v == 'information' else v
+            out.append(f"| {cname} | {name} | {s['lines']} | {s['failures']} | "
+                       f"{t(ct['median'], s)} | {t(ct['p95'], s)} | {er['median']:.2e} | "
+                       f"{er['p95']:.2e} | {s['path_length']['median']:.2f} | "
+                       f"{s['effort']['median']:.2f} |")
+    return '\n'.join(out)
+
+
 def main_(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--runs', type=int, default=100)
     ap.add_argument('--seed', type=int, default=5)
     ap.add_argument('--out', default='out/compare')
     ap.add_argument('--filter', action='store_true', help='also the line-filter setting')
+    ap.add_argument('--render', action='store_true',
+                    help='only write compare.md from the JSON files already in --out')
     a = ap.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
     common = ['--runs', str(a.runs), '--seed', str(a.seed), '--nu0', '1', '--nu-max', '1']
     md = []
     settings = SETTINGS + ((FILTER,) if a.filter else ())
     for si, (sname, sargs) in enumerate(settings):
+        rows = []
         for ci, (cname, cargs) in enumerate(SCENARIOS):
             path = os.path.join(a.out, f'compare_{si}_{ci}.json')
-            text, _, wall = run(common + cargs + sargs, path)
-            head = f'### {cname}, {sname}'
-            md += [head, '', text.strip(), '']
-            print(head, f'({wall:.0f} s)', flush=True)
-            print(text, flush=True)
+            if a.render:
+                with open(path) as f:
+                    js = json.load(f)
+            else:
+                text, js, wall = run(common + cargs + sargs, path)
+                print(f'### {cname}, {sname} ({wall:.0f} s)', flush=True)
+                print(text, flush=True)
+            rows.append((cname, js))
+        md += [f'{sname}:', '', table(rows), '']
     with open(os.path.join(a.out, 'compare.md'), 'w') as f:
         f.write('\n'.join(md))
+    print('\n'.join(md))
     return 0
 
 
