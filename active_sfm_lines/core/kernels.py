@@ -472,11 +472,14 @@ def _information_step(ah, info, u, n_lin, nu_max, power, floor, tau, known, sigm
     """u_dot of the information law on floats (ActiveLaw._information_step); u padded to 3.
 
     ah: A^T h_i per line (padded 3-tuples), info: the lines' information levels (>= 0);
-    ``known``: hold the weighted rate at sigma0 instead of driving at nu_max.
+    ``known``: equal weights, and the mean rate held at sigma0 instead of driving at nu_max.
     """
-    x = [v + floor for v in info]
-    m = min(x)
-    r = [(m / v) ** (power + 1.0) for v in x]
+    if known:
+        r = [1.0] * len(info)
+    else:
+        x = [v + floor for v in info]
+        m = min(x)
+        r = [(m / v) ** (power + 1.0) for v in x]
     sr = sum(r)
     M00 = M01 = M02 = M11 = M12 = M22 = 0.0
     for (a0, a1, a2), ri in zip(ah, r):

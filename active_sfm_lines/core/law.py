@@ -131,7 +131,7 @@ INFO_POWER = 8.0
 #: so that lines that have seen nothing yet share the weight equally.
 INFO_FLOOR = 0.1
 #: Information (m^2/s) of the least-known line (soft minimum) from which on the information law
-#: holds its weighted rate at sigma_des[0] (the least speed along its direction), for good.
+#: weighs the lines equally and holds their mean rate at sigma_des[0] (least speed), for good.
 INFO_TARGET = 0.3
 #: Time constant (s) of the information law's approach to the maximiser, below the
 #: acceleration bound (the approach is at nu_dot_max until within nu_dot_max * INFO_TAU).
@@ -516,13 +516,17 @@ class ActiveLaw:
 
         Weights from ``info`` (checked by the caller), M = A^T G A, direction e = e_top(M)
         (:func:`info_maximiser`; one line: e = A^T h / |A^T h|) with the sign nearer to u,
-        target u* = speed e: speed nu_max, or where ``known`` the least speed that keeps the
-        weighted rate e^T M e speed^2 at sigma_des[0] (at most nu_max). u_dot = (u* - u) /
+        target u* = speed e: speed nu_max; where ``known``, equal weights (the lines' mean
+        rate) and the least speed that keeps the mean rate e^T M e speed^2 at sigma_des[0]
+        (at most nu_max). u_dot = (u* - u) /
         info_tau, projected on the tangent plane of the sphere |u| = nu_max when at the speed
         bound and aiming at it (the direction then turns at constant speed), and limited to
         nu_dot_max by the caller.
         """
         w, _ = info_weights(info, self.info_power, self.info_floor)
+        if np.any(known):
+            # every line knows enough: no line is favoured any more
+            w = np.where(np.asarray(known)[..., None], 1.0 / w.shape[-1], w)
         M = info_rate_matrix(A, h, w)
         g = (h @ A)[..., 0, :] if h.shape[-2] == 1 else None     # one line: rank 1
         e = info_maximiser(M, u, 1.0, g)
