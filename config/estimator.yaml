@@ -5,6 +5,10 @@
 # `python -m active_sfm_lines.params --write-config config/`; edit the schema, not this file.
 estimator:
   ros__parameters:
+    # estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule below)
+    # or 'filter' (the per-line EKF of docs/line_filter.md); both run on every message, so a
+    # change at run time takes effect on the next estimate [one of observer, filter]
+    method: observer
     # observer gain alpha of eq. (obs_z) at the start of a line [0.001 .. 1e6]
     # with the schedule below it decays to alpha_final as the line gets excited (exp(-int
     # sigma_1^2 dt / alpha_info)): a fast transient, then a long average of the odometry
@@ -24,6 +28,13 @@ estimator:
     max_gap: 0.5
     # hold the newest odometry twist this long (s) past its stamp [0 .. 1]
     odom_hold: 0.05
+    # filter: std (rad) of the measured normals h per tangent axis [1e-7 .. 0.5]
+    noise_h: 0.0005
+    # filter: relative std of each odometry twist component (0 = exact odometry) [0 .. 1]
+    noise_twist: 0.02
+    # filter: a line is reported converged when its largest std (chart coordinates: rad, 1/m)
+    # is at most this [1e-9 .. 10]
+    converged_std: 0.01
     # longest RK4 sub-step (s) [0.0001 .. 0.1, read-only]
     max_substep: 0.034
     # low-pass time constant (s) on odometry twists, 0 = off [0 .. 5, read-only]
@@ -37,6 +48,12 @@ estimator:
     # publish lines/markers and active_sfm/status at most once per this stamp interval (s); 0
     # = markers with every estimate (the status never more often than 0.1 s) [0 .. 10]
     aux_period: 0.1
+    # drop an input stamped more than this (s) ahead of the node clock (offline: of the other
+    # input's newest stamp) [0.001 .. 1e6]
+    max_future: 1.0
+    # a stamp (or, with use_sim_time, the clock) going back by more than this (s) starts
+    # over: buffers and tracks reset; smaller reorderings are dropped [0.001 .. 1e6]
+    max_backward: 1.0
     # camera optical frame origin in base_link (m), x y z [3 values, read-only]
     camera_xyz: [0.0, 0.0, 0.3]
     # camera optical frame orientation in base_link, roll pitch yaw (rad, fixed axes as in

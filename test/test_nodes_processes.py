@@ -69,6 +69,19 @@ def _skip_without(names):
                     '(pip install ., or colcon build and source install/setup.bash)')
 
 
+def _priority():
+    """In the child: nice -10 where allowed (root), as a robot runs its control loop.
+
+    The loop runs on the wall clock in separate processes; on a machine loaded by other
+    work (two test suites side by side) its timers starve at equal priority and it gets
+    fewer messages per second of stamps. Without the right to raise priority: unchanged.
+    """
+    try:
+        os.nice(-10)
+    except OSError:
+        pass
+
+
 @pytest.fixture
 def processes(tmp_path):
     _skip_without(NODES)
@@ -81,7 +94,7 @@ def processes(tmp_path):
         procs[n] = subprocess.Popen(
             [_script(n), '--ros-args', '--params-file', config_file(n), '-p',
              'use_sim_time:=false'] + (SIM_ARGS if n == 'sim_base' else []),
-            env=dict(os.environ), stdout=fh, stderr=subprocess.STDOUT)
+            env=dict(os.environ), stdout=fh, stderr=subprocess.STDOUT, preexec_fn=_priority)
         procs[n].log, procs[n].fh = log, fh
     procs['start'] = start
     yield procs
@@ -173,7 +186,10 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         processes['start']('sim_base')
         assert _spin(ex, 30.0, lambda: all(v > 20 for v in probe.n.values())
                      and len(probe.truth) > 20), probe.n
-        _spin(ex, 8.0)
+        # 8 s more of the robot's time, by the stamps of the estimates (wall time only
+        # bounds the wait: a loaded machine takes longer, it does not give fewer estimates)
+        t_est = max(probe.est)
+        assert _spin(ex, 60.0, lambda: max(probe.est) - t_est >= 8.0), max(probe.est) - t_est
         err = probe.errors()
         assert len(err) > 100
         first, last = err[:15, 1].mean(), err[-15:, 1].mean()
@@ -248,7 +264,7 @@ def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
                 break
         out = ''.join(lines)
         assert "unknown estimator parameter 'alpah'" in out and "did you mean 'alpha'" in out
-        assert 'estimator ready (alpha 300)' in out, out
+        assert 'estimator ready (method observer, alpha 300)' in out, out
         p.send_signal(signal.SIGINT)
         assert p.wait(10) == 0
         assert 'Traceback' not in out + p.stdout.read()

@@ -49,9 +49,14 @@ def direct(bag, params=None):
     return out
 
 
-def read_estimates(bag):
+def read_estimates(bag, images=False):
+    """Estimates of an output bag; from images it also holds the tracker's two topics."""
+    want = {'/lines/estimates': 'sensor_msgs/msg/PointCloud2'}
+    if images:
+        want.update({'/lines/normals': 'sensor_msgs/msg/PointCloud2',
+                     '/lines/segments': 'sensor_msgs/msg/PointCloud2'})
     with BagReader(bag) as rd:
-        assert rd.topics() == {'/lines/estimates': 'sensor_msgs/msg/PointCloud2'}
+        assert rd.topics() == want
         return {msgs.stamp_to_sec(m.header.stamp): (m.header.frame_id,) + tuple(
             msgs.cloud_to_estimates(m)) for _, _, m in rd.messages(['lines/estimates'])}
 
@@ -349,14 +354,26 @@ def test_image_bag_runs_the_tracker_first(tmp_path, capsys):
     assert counts['camera/image_raw'] == 46 and 'lines/normals' not in counts
     out = tmp_path / 'o'
     rc, stdout, _ = run_cli(['replay', str(bag), '-o', str(out), '--no-figures', '--json',
-                             str(tmp_path / 's.json')], capsys)
+                             str(tmp_path / 's.json'), '--overlays', str(tmp_path / 'ov')],
+                            capsys)
     assert rc == 0, stdout
     s = json.loads((tmp_path / 's.json').read_text())
     assert s['input'] == 'images' and s['tracker']['frames'] == 46
+    assert len(list((tmp_path / 'ov').glob('overlay.*.png'))) == 46
+    # the tracker's lines/normals and lines/segments go into the output bag, same headers
+    with BagReader(out / 'estimates') as rd:
+        got = {}
+        for topic, _, m in rd.messages(['lines/normals', 'lines/segments']):
+            got.setdefault(topic.lstrip('/'), []).append(m)
+    assert len(got['lines/normals']) == len(got['lines/segments']) == 46
+    for n, g in zip(got['lines/normals'], got['lines/segments']):
+        assert n.header.stamp == g.header.stamp and n.header.frame_id == g.header.frame_id
+        ids, ends = msgs.cloud_to_segments(g)
+        assert np.array_equal(ids, msgs.cloud_to_normals(n)[0]) and ends.shape == (3, 2, 2)
     assert s['tracker']['init_frame'] == 0 and len(s['lines']) == 3
     assert sorted(ln['truth_id'] for ln in s['lines']) == [0, 1, 2]
     assert all(np.isfinite(ln['error']) for ln in s['lines'])
-    est = read_estimates(out / 'estimates')
+    est = read_estimates(out / 'estimates', images=True)
     assert len(est) == 46
     # the image stamps carry through the tracker to the estimates
     with BagReader(bag) as rd:
@@ -380,3 +397,65 @@ def test_estimator_params_match_the_node_declarations():
     assert p['alpha'] == 300.0 and p['camera_frame'] == 'camera_optical_frame'
     assert Path(rp.default_params_file()).name == 'estimator.yaml'
     assert os.path.exists(rp.default_params_file())
+
+
+def test_method_filter_and_batch(sim_bag, tmp_path, capsys):
+    """--method filter publishes the filter's estimates; --method batch the fit of all data."""
+    s = {}
+    for m in ('filter', 'batch'):
+        out = tmp_path / m
+        rc, stdout, _ = run_cli(['replay', str(sim_bag), '-o', str(out), '--method', m,
+                                 '--no-figures', '--json', str(tmp_path / f'{m}.json')], capsys)
+        assert rc == 0 and 'final error' in stdout
+        s[m] = json.loads((tmp_path / f'{m}.json').read_text())
+        assert s[m]['method'] == m and [ln['id'] for ln in s[m]['lines']] == [0, 1, 2]
+        assert read_estimates(out / 'estimates'), m
+    ref = direct(sim_bag, rp.estimator_params('', {'method': 'filter'}))
+    for t, (_, ids, d, h, l) in read_estimates(tmp_path / 'filter' / 'estimates').items():
+        assert np.array_equal(ids, ref[t]['ids']) and np.abs(d - ref[t]['d']).max() < 1e-12
+    assert s['batch']['batch']['loss'] == 'l2'
+    for a, b in zip(s['filter']['lines'], s['batch']['lines']):
+        assert a['error'] < 0.01 and b['error'] < 0.01, (a, b)
+    with open(tmp_path / 'batch' / 'line_0.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 121 and rows[0]['gain'] == 'nan'
+    # a robust loss is accepted
+    rc, _, _ = run_cli(['replay', str(sim_bag), '-o', str(tmp_path / 'hub'), '--method',
+                        'batch', '--loss', 'huber', '--no-figures'], capsys)
+    assert rc == 0
+
+
+def test_compare_tables_and_figure(sim_bag, tmp_path, capsys):
+    out = tmp_path / 'cmp'
+    rc, stdout, _ = run_cli(['replay', str(sim_bag), '-o', str(out), '--compare',
+                             '--json', str(tmp_path / 'c.json')], capsys)
+    assert rc == 0
+    assert stdout.count('| method | final error | convergence time (s) |') == 3
+    for m in ('observer', 'filter', 'batch'):
+        assert f'| {m} |' in stdout
+    assert (out / 'compare.png').is_file() and (out / 'compare.md').is_file()
+    c = json.loads((tmp_path / 'c.json').read_text())['compare']
+    assert c['ground_truth'] and [ln['id'] for ln in c['lines']] == [0, 1, 2]
+    for ln in c['lines']:
+        assert set(ln['methods']) == {'observer', 'filter', 'batch'}
+        assert ln['methods']['batch']['convergence_time'] is None      # uses all data
+        for m, e in ln['methods'].items():
+            assert np.isfinite(e['error']), (m, e)
+    # the compare's observer is the published one (default method)
+    s = json.loads((out / 'summary.json').read_text())
+    for a, ln in zip(s['lines'], c['lines']):
+        assert a['error'] == ln['methods']['observer']['error']
+
+    # without ground truth: the disagreement of the methods
+    out = tmp_path / 'nogt'
+    rc, stdout, _ = run_cli(['replay', str(sim_bag), '-o', str(out), '--compare',
+                             '--truth-topic', 'nothing', '--json', str(tmp_path / 'n.json')],
+                            capsys)
+    assert rc == 0 and '| vs observer | vs filter | vs batch |' in stdout
+    c = json.loads((tmp_path / 'n.json').read_text())['compare']
+    assert not c['ground_truth']
+    for ln in c['lines']:
+        f = ln['methods']['filter']['disagreement']
+        assert set(f) == {'observer', 'batch'} and f['batch'] < 0.01
+        assert f['observer'] == ln['methods']['observer']['disagreement']['filter']
+    assert (out / 'compare.png').is_file()

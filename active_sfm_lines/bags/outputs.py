@@ -17,10 +17,14 @@ import time
 import numpy as np
 
 from ..core import metrics
+from ..guards import DeferredSignals
 from .bagio import BagExistsError, BagWriter
 
 #: The estimates topic of the output bag and its type.
 ESTIMATES = ('lines/estimates', 'sensor_msgs/msg/PointCloud2')
+#: image mode: the tracker's outputs, written into the same bag
+LINES = (('lines/normals', 'sensor_msgs/msg/PointCloud2'),
+         ('lines/segments', 'sensor_msgs/msg/PointCloud2'))
 
 
 class Progress:
@@ -100,10 +104,11 @@ def summarize(res, series):
             entry['truth_id'] = res.id_map.get(i)
         lines.append(entry)
     speed = res.bag_duration / res.wall if res.wall > 0 else None
-    out = {'lines': lines, 'input': res.input, 'messages': res.counts,
+    out = {'lines': lines, 'method': res.method, 'input': res.input, 'messages': res.counts,
            'estimates': len(res.est), 'dropped': res.dropped, 'drop_reasons': res.reasons,
            'bag_duration': res.bag_duration, 'replay_wall_time': res.wall,
-           'speed': speed, 'ground_truth': bool(res.truth)}
+           'speed': speed, 'ground_truth': bool(res.truth),
+           'time_resets': list(getattr(res, 'time_resets', []))}
     if res.tracker:
         out['tracker'] = res.tracker
     return out
@@ -134,14 +139,20 @@ def check_output(out, overwrite):
                              'output (no summary.json); not replacing it')
 
 
-def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
+def write(out, overwrite, res, series, summary, storage='mcap', figures=True, extra=None):
     """Write the estimates bag, one CSV per line, figures and the summary into ``out``.
 
     Returns the summary table (markdown). ``summary['files']`` lists what was written.
+    ``extra``: optional ``f(directory) -> [file names]`` writing more files (``--compare``).
     """
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial', dir=out.parent))
+    tmp = None
     try:
+        # the temporary directory and its name in ``tmp`` together: a Ctrl-C right after
+        # mkdtemp (held, then raised here, inside the try) cannot leave it behind
+        with DeferredSignals(redeliver=True):
+            tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial',
+                                        dir=out.parent))
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o777 & ~umask)
@@ -149,6 +160,14 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
             w.add_topic(*ESTIMATES)
             for log_ns, cloud, _, _ in res.est:
                 w.write(ESTIMATES[0], log_ns, cloud)
+            lines = getattr(res, 'lines', None) or []
+            if lines:
+                for name, typ in LINES:
+                    w.add_topic(name, typ)
+                for log_ns, normals, segments in lines:
+                    w.write(LINES[0][0], log_ns, normals)
+                    if segments is not None:
+                        w.write(LINES[1][0], log_ns, segments)
         files = ['estimates/']
         for i, s in sorted(series.items()):
             _write_csv(tmp / f'line_{i}.csv', s)
@@ -156,26 +175,32 @@ def write(out, overwrite, res, series, summary, storage='mcap', figures=True):
         if figures:
             from ..figures import replay_figures
             files += replay_figures(res, series, str(tmp))
+        if extra is not None:
+            files += extra(tmp)
         summary['files'] = files + ['summary.md', 'summary.json']
         table = format_table(summary)
         (tmp / 'summary.md').write_text(table + '\n')
         (tmp / 'summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-        old = None
-        if out.exists():
-            check_output(out, overwrite)
-            old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
-                                        dir=out.parent))
-            os.rename(out, old / 'replaced')
-        try:
-            os.rename(tmp, out)
-        except BaseException:
-            if old is not None:
-                os.rename(old / 'replaced', out)
-            raise
-        finally:
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
+        # the install holds SIGINT/SIGTERM until done: no half-replaced output, no leftover
+        with DeferredSignals(redeliver=True):
+            old = None
+            if out.exists():
+                check_output(out, overwrite)
+                old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.old',
+                                            dir=out.parent))
+                os.rename(out, old / 'replaced')
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                if old is not None:
+                    os.rename(old / 'replaced', out)
+                raise
+            finally:
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            with DeferredSignals(redeliver=True):
+                shutil.rmtree(tmp, ignore_errors=True)
         raise
     return table

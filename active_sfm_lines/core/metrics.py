@@ -12,6 +12,7 @@
 
 import json
 import os
+import tempfile
 
 import numpy as np
 
@@ -172,9 +173,46 @@ def format_compare(rows):
     return '\n'.join(out)
 
 
+def write_atomically(path, write, binary=False):
+    """Create ``path`` (and its directory) through ``write(file)``, atomically.
+
+    Written to a temporary file in the same directory, then renamed over ``path``, so an
+    interrupted write leaves the old file (or none), never half of one.
+    """
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{os.path.basename(path)}.', suffix='.tmp', dir=d)
+    try:
+        with os.fdopen(fd, 'wb' if binary else 'w') as f:
+            write(f)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
 def write_json(path, obj):
-    """Write a --json summary to ``path`` (creating its directory); no-op if path is falsy."""
+    """Write a --json summary to ``path`` atomically (:func:`write_atomically`); no-op if falsy."""
     if path:
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, 'w') as f:
-            json.dump(obj, f, indent=2)
+        text = json.dumps(obj, indent=2)
+        write_atomically(path, lambda f: f.write(text))
+
+
+def disagreement_series(series, reference):
+    """Error of ``series`` against ``reference`` at the stamps both have, per id: (t, err)."""
+    out = {}
+    for i, s in series.items():
+        r = reference.get(i)
+        if r is None:
+            continue
+        pos = {t: k for k, t in enumerate(r['stamp'].tolist())}
+        ks = [(j, pos[t]) for j, t in enumerate(s['stamp'].tolist()) if t in pos]
+        if not ks:
+            continue
+        a, b = np.array([j for j, _ in ks]), np.array([k for _, k in ks])
+        out[i] = (s['t'][a], line_error(s['d'][a], s['l'][a], s['h'][a],
+                                        r['d'][b], r['l'][b], r['h'][b]))
+    return out

@@ -21,7 +21,10 @@ import math
 from ..core.estimator import Estimator
 from ..core.extrinsic import Extrinsic
 from ..core.law import VARIANTS
+from ..core.line_filter import LineFilter
+from ..core.methods import METHODS, MethodEstimator
 from ..core.supervisor import Controller
+from ..core.timegate import TimeGate
 from ..sim.world import SimCamera, DEFAULT_K, SimWorld
 from ..vision.tracker import TrackerParams
 
@@ -112,11 +115,31 @@ EXTRINSIC = (
 )
 
 # --------------------------------------------------------------------------------------------
+# Time rules of the inputs (core/timegate.py), estimator and controller
+# --------------------------------------------------------------------------------------------
+
+TIME_GATE = (
+    Param('max_future', _arg(TimeGate, 'max_future'),
+          'drop an input stamped more than this (s) ahead of the node clock (offline: of '
+          "the other input's newest stamp)", 1e-3, 1e6),
+    Param('max_backward', _arg(TimeGate, 'max_backward'),
+          'a stamp (or, with use_sim_time, the clock) going back by more than this (s) '
+          'starts over: buffers and tracks reset; smaller reorderings are dropped', 1e-3, 1e6),
+)
+
+# --------------------------------------------------------------------------------------------
 # estimator
 # --------------------------------------------------------------------------------------------
 
-#: the estimator's parameters that go to :class:`core.estimator.Estimator` (same names)
+#: the estimator's parameters that go to :class:`core.methods.MethodEstimator` (same names):
+#: the method, the observer's (:class:`core.estimator.Estimator`) and the line filter's
+#: (:class:`core.line_filter.LineFilter`)
 ESTIMATOR_CORE = (
+    Param('method', _arg(MethodEstimator, 'method'),
+          "estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule "
+          "below) or 'filter' (the per-line EKF of docs/line_filter.md); both run on every "
+          'message, so a change at run time takes effect on the next estimate',
+          choices=METHODS),
     Param('alpha', _arg(Estimator, 'alpha'),
           'observer gain alpha of eq. (obs_z) at the start of a line', 1e-3, 1e6,
           note='with the schedule below it decays to alpha_final as the line gets excited '
@@ -137,6 +160,14 @@ ESTIMATOR_CORE = (
           'restart the interval', 0.001, 10.0),
     Param('odom_hold', _arg(Estimator, 'odom_hold'),
           'hold the newest odometry twist this long (s) past its stamp', 0.0, 1.0),
+    Param('noise_h', _arg(LineFilter, 'noise_h'),
+          'filter: std (rad) of the measured normals h per tangent axis', 1e-7, 0.5),
+    Param('noise_twist', _arg(LineFilter, 'noise_twist'),
+          'filter: relative std of each odometry twist component (0 = exact odometry)',
+          0.0, 1.0),
+    Param('converged_std', _arg(LineFilter, 'converged_std'),
+          'filter: a line is reported converged when its largest std (chart coordinates: '
+          'rad, 1/m) is at most this', 1e-9, 10.0),
     Param('max_substep', _arg(Estimator, 'max_substep'), 'longest RK4 sub-step (s)',
           1e-4, 0.1, read_only=True),
     Param('odom_smoothing', _arg(Estimator, 'odom_smoothing'),
@@ -153,7 +184,7 @@ ESTIMATOR = ESTIMATOR_CORE + (
     Param('aux_period', 0.1, 'publish lines/markers and active_sfm/status at most once per '
           'this stamp interval (s); 0 = markers with every estimate (the status never more '
           'often than 0.1 s)', 0.0, 10.0),
-) + EXTRINSIC
+) + TIME_GATE + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
 # controller
@@ -186,7 +217,8 @@ CONTROLLER_CORE = (
     Param('input_timeout', _arg(Controller, 'input_timeout'),
           'inputs older than this (s) are stale: zero command', 1e-3, 10.0),
     Param('max_duration', _arg(Controller, 'max_duration'),
-          'zero command after this long (s) since the motion started', 0.1, 1e6),
+          'zero command (done, latched until ~/restart or a larger value) after this long '
+          '(s) in motion (starting or active; waiting does not count)', 0.1, 1e6),
     Param('stop_on_convergence', _arg(Controller, 'stop_on_convergence'),
           'publish zero once every line estimate is steady (see docs/nodes.md)'),
 )
@@ -200,7 +232,7 @@ CONTROLLER = (
           'child_frame_id of odom (empty: any)', read_only=True),
     Param('camera_frame', CAMERA_FRAME,
           'required frame_id of normals and estimates (empty: any)', read_only=True),
-) + EXTRINSIC
+) + TIME_GATE + EXTRINSIC
 
 # --------------------------------------------------------------------------------------------
 # sim_base
@@ -280,11 +312,38 @@ TRACKER_TUNING = (
     Param('threshold', _arg(TrackerParams, 'threshold'),
           'minimum contrast of a site (grey levels)', 0.1, 255.0, read_only=True),
     Param('profile', _arg(TrackerParams, 'profile'),
-          "'bar' (thin line) or 'edge' (step edge)", read_only=True, choices=('bar', 'edge')),
+          "edge model: 'auto' (chosen per line: step edge of either polarity or thin bar), "
+          "'edge' (step edges) or 'bar' (thin lines)", read_only=True,
+          choices=('auto', 'bar', 'edge')),
     Param('bar_width', _arg(TrackerParams, 'bar_width'), 'bar width (px)', 1.0, 30.0,
           read_only=True),
     Param('min_sites', _arg(TrackerParams, 'min_sites'),
           'a line with fewer inlier sites is lost', 2, 1000, read_only=True),
+    Param('min_good_ratio', _arg(TrackerParams, 'min_good_ratio'),
+          'good-site ratio (inliers / expected sites) below which a frame is weak: the line '
+          'is not published, and lost after weak_frames such frames in a row', 0.0, 1.0,
+          read_only=True),
+    Param('weak_frames', _arg(TrackerParams, 'weak_frames'),
+          'weak frames tolerated in a row before a line is lost', 0, 100, read_only=True),
+    Param('max_scale', _arg(TrackerParams, 'max_scale'),
+          'a frame whose inlier sites scatter more than this about the line (robust scale, '
+          'px) is weak', 0.05, 10.0, read_only=True),
+    Param('extremity_sites', _arg(TrackerParams, 'extremity_sites'),
+          'sites tried beyond each end per frame: the bound on growth per frame', 0, 50,
+          read_only=True),
+    Param('redetect_interval', _arg(TrackerParams, 'redetect_interval'),
+          'without endpoints, while fewer than n_lines lines are valid, LSD on one image tile '
+          'every this many frames finds new lines (0: never)', 0, 1000, read_only=True),
+    Param('redetect_tiles', _arg(TrackerParams, 'redetect_tiles'),
+          'tiles the image is cut into for re-detection, visited in turn', 1, 9,
+          read_only=True, choices=(1, 2, 4, 6, 9)),
+    Param('confirm_frames', _arg(TrackerParams, 'confirm_frames'),
+          'a re-detected line is published after this many good frames', 0, 100,
+          read_only=True),
+    Param('reacquire_max_distance', _arg(TrackerParams, 'reacquire_max_distance'),
+          'a lost line takes its id back only on a candidate within this distance (px) of its '
+          'predicted line (the gate grows from reacquire_distance with the frames lost)',
+          1.0, 500.0, read_only=True),
     Param('max_lost_frames', _arg(TrackerParams, 'max_lost_frames'),
           'forget a track lost for this many frames', 1, 100000, read_only=True),
 )

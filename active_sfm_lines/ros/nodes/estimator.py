@@ -14,16 +14,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from .common import (declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result, run, SENSOR_QOS,
-                     warn_dropped)
+from .common import (clock_seconds, declare_node, extrinsic, NORMALS_QOS, OUT_QOS, result,
+                     run, SENSOR_QOS, TimeJumps, warn_dropped)
 from .. import msgs
 from ... import params as schema
-from ...core.estimator import Estimator
+from ...core.methods import MethodEstimator
+from ...core.timegate import TimeGate
 from ..diagnostics import NodeDiagnostics, OK, StampThrottle, WARN
-from ..estimator_io import handle_normals, handle_odom
+from ..estimator_io import handle_clock_jump, handle_normals, handle_odom, STREAMS
 
-#: parameters of the core that can be changed at run time, with their ranges
-RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE if not p.read_only}
+#: numeric parameters of the core that can be changed at run time, with their ranges (and
+#: ``method``, a string, also changeable at run time)
+RANGES = {p.name: (p.lo, p.hi) for p in schema.ESTIMATOR_CORE
+          if not p.read_only and p.lo is not None}
 
 
 class EstimatorNode(Node):
@@ -37,7 +40,10 @@ class EstimatorNode(Node):
         self.camera_frame, self.base_frame = v['camera_frame'], v['base_frame']
         self.half_length, self.aux_period = v['marker_half_length'], v['aux_period']
         self.t_aux = None
-        self.core = Estimator(extrinsic(v), **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
+        self.core = MethodEstimator(extrinsic(v),
+                                    **{q.name: v[q.name] for q in schema.ESTIMATOR_CORE})
+        self.gate = TimeGate(STREAMS, v['max_future'], v['max_backward'])
+        self.time_jumps = TimeJumps(self, self.gate, self._on_clock_back)
         self.add_on_set_parameters_callback(self._on_set)
         self.pub_est = self.create_publisher(PointCloud2, 'lines/estimates', OUT_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'lines/markers', OUT_QOS)
@@ -48,19 +54,25 @@ class EstimatorNode(Node):
         self.n_normals, self.n_reported, self.last_result = 0, 0, None
         self.status_limit = StampThrottle()
         self.diagnostics = NodeDiagnostics(self, 'line estimation', self._diagnostics, OUT_QOS)
-        self.get_logger().info(f'estimator ready (alpha {self.core.alpha:g})')
+        self.get_logger().info(f'estimator ready (method {self.core.method}, alpha '
+                               f'{self.core.alpha:g})')
 
     def _on_set(self, params):
         kw = {}
         for prm in params:
-            if prm.name in RANGES:
+            if prm.name == 'method':
+                kw['method'] = prm.value
+            elif prm.name in RANGES:
                 kw[prm.name] = float(prm.value)
             elif prm.name == 'marker_half_length':
                 if not prm.value > 0:
                     return result(False, 'marker_half_length must be > 0')
             elif prm.name == 'aux_period':
                 self.aux_period = float(prm.value)
+        gate = {p.name: float(p.value) for p in params
+                if p.name in ('max_future', 'max_backward')}
         try:
+            self.gate.set_params(**gate)
             self.core.set_params(**kw)
         except ValueError as exc:
             return result(False, str(exc))
@@ -75,15 +87,27 @@ class EstimatorNode(Node):
         self.dropped += 1
         warn_dropped(self, what, exc)
 
+    def _on_clock_back(self, now):
+        if handle_clock_jump(self.core, self.gate, now):
+            self.time_jumps.log_reset('estimator reset, buffers and tracks dropped')
+
+    def _gated(self, handle, msg, frame):
+        n = self.gate.resets
+        try:
+            return handle(self.core, msg, frame, self.gate, clock_seconds(self))
+        finally:
+            if self.gate.resets != n:
+                self.time_jumps.log_reset('estimator reset, buffers and tracks dropped')
+
     def _on_odom(self, msg):
         try:
-            handle_odom(self.core, msg, self.base_frame)
+            self._gated(handle_odom, msg, self.base_frame)
         except ValueError as exc:
             self._drop('odometry', exc)
 
     def _on_normals(self, msg):
         try:
-            est, t, r = handle_normals(self.core, msg, self.camera_frame)
+            est, t, r = self._gated(handle_normals, msg, self.camera_frame)
         except ValueError as exc:
             self._drop('normals', exc)
             return
@@ -118,9 +142,14 @@ class EstimatorNode(Node):
                              'sigma2': s2, 'innovation': float(r['innovation'][j]),
                              'depth': float(r['l'][j]), 'gain': float(r['gain'][j]),
                              'converged': bool(r['converged'][j]),
-                             'interval_reset': bool(r['reset'][j])})
+                             'interval_reset': bool(r['reset'][j]),
+                             # the filter's uncertainty (it runs with either method)
+                             'std_max': float(r['std_max'][j]),
+                             'info_eig': np.asarray(r['info_eig'][j], float),
+                             'depth_std': float(r['sigma_l'][j])})
         return msgs.status_array(header, 'estimator', 'active_sfm_lines', per_line,
-                                 values={'alpha': self.core.alpha,
+                                 values={'method': self.core.method,
+                                         'alpha': self.core.alpha,
                                          'alpha_final': self.core.alpha_final,
                                          'interval_resets': self.core.resets,
                                          'dropped_messages': self.dropped})
@@ -134,7 +163,8 @@ class EstimatorNode(Node):
         failed = 0 if r is None else int(np.count_nonzero(r['failed']))
         values = {'lines': n, 'converged': conv, 'failed': failed,
                   'normals_received': self.n_normals, 'dropped_messages': self.dropped,
-                  'interval_resets': self.core.resets, 'alpha': self.core.alpha}
+                  'interval_resets': self.core.resets, 'alpha': self.core.alpha,
+                  'method': self.core.method}
         if not fresh:
             return WARN, ('no normals for a period' if self.n_normals
                           else 'waiting for normals'), values
