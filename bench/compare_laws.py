@@ -18,6 +18,7 @@ import sys
 import time
 
 from active_sfm_lines.cli import main
+from active_sfm_lines.core.metrics import write_atomically
 
 SCENARIOS = (('6 dof, one line', ['--base', '6dof', '--lines', '1']),
              ('planar, one line', ['--base', 'planar', '--lines', '1']),
@@ -92,8 +93,7 @@ def main_(argv=None):
                 print(text, flush=True)
             rows.append((cname, js))
         md += [f'{sname}:', '', table(rows), '']
-    with open(os.path.join(a.out, 'compare.md'), 'w') as f:
-        f.write('\n'.join(md))
+    write_atomically(os.path.join(a.out, 'compare.md'), lambda f: f.write('\n'.join(md)))
     print('\n'.join(md))
     return 0
 

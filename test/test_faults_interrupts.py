@@ -154,6 +154,33 @@ def test_interrupted_montecarlo(tmp_path, monkeypatch, capsys):
     assert _files(tmp_path) == []
 
 
+def test_interrupted_montecarlo_compare(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in the second variant's summary, then in the JSON write: nothing written."""
+    args = ['montecarlo', '--compare', '--variants', 'passive,information', '--runs', '2',
+            '--duration', '0.2', '--json', str(tmp_path / 'cmp.json')]
+    calls = []
+    real = metrics.compare_summary
+
+    def second(res):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(res)
+    monkeypatch.setattr('active_sfm_lines.core.metrics.compare_summary', second)
+    assert cli.main(args) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        'active-sfm-lines montecarlo: interrupted; nothing written']
+    assert _files(tmp_path) == [] and len(calls) == 2
+    monkeypatch.undo()
+    _raise_at(monkeypatch, 'os.replace')
+    assert cli.main(args) == 130
+    assert capsys.readouterr().err.splitlines() == [
+        'active-sfm-lines montecarlo: interrupted; nothing written']
+    assert _files(tmp_path) == []
+    monkeypatch.undo()
+    assert cli.main(args) == 0 and _files(tmp_path) == ['cmp.json']
+
+
 def test_record_interrupted_before_it_started_keeps_nothing(tmp_path):
     def ready(node):
         os.kill(os.getpid(), signal.SIGINT)
