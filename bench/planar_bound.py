@@ -13,6 +13,9 @@ and the relaxed problems that bound the three-line median and p95 from below.
 3. The horizontal line alone, from the three-line start direction (the start every law of the
    three-line runs gets): its 85th percentile bounds the pooled p95 of 300 lines from below,
    because its 100 times exceed all those of the other two lines.
+4. One line (planar_scenario, the vertical line), passive and information: the information
+   each has accumulated, int sigma_1^2 dt of the true twist and normal, against the bound
+   nu_max^2 t of any law, at every step up to 1 s and at each run's convergence time.
 """
 
 import argparse
@@ -20,7 +23,8 @@ import argparse
 import numpy as np
 
 from active_sfm_lines.core.geometry import binormalized_from_euclidean, transform_line
-from active_sfm_lines.core.simulation import board_lines, random_chi_guess, SimConfig, simulate
+from active_sfm_lines.core.simulation import (board_lines, planar_scenario, random_chi_guess,
+                                              SimConfig, simulate)
 
 
 def subset(cfg, idx, start_idx, runs, seed, distance=1.5):
@@ -73,6 +77,21 @@ def main(argv=None):
     ct = subset(cfg, [1], [0, 1, 2], a.runs, a.seed).convergence_time()[:, 0]
     print(f'median {np.median(ct):.3f} s, p85 {np.percentile(ct, 85):.3f} s, '
           f'p95 {np.percentile(ct, 95):.3f} s, failures {int(np.isnan(ct).sum())}')
+    print('\n4. one line: accumulated information int (nu^T h)^2 dt against nu_max^2 t')
+    for v in ('passive', 'information'):
+        c = SimConfig(base='planar', variant=v, nu0=1.0, nu_max=1.0, duration=1.0)
+        res = planar_scenario(c, n_lines=1, seed=a.seed, runs=a.runs)
+        rate = np.einsum('trk,trk->tr', res.nu, res.true['h'][:, :, 0]) ** 2
+        dt = np.diff(res.t)[:, None]
+        acc = np.concatenate([np.zeros((1, rate.shape[1])), np.cumsum(rate[:-1] * dt, 0)])
+        ratio = acc[1:] / (c.nu_max ** 2 * res.t[1:, None])
+        ct = res.convergence_time()[:, 0]
+        k = np.clip(np.searchsorted(res.t, ct), 1, len(res.t) - 1)
+        at_ct = acc[k, np.arange(len(k))] / (c.nu_max ** 2 * res.t[k])
+        print(f'{v}: rate / bound min {rate.min() / c.nu_max ** 2:.6f}; accumulated / bound '
+              f'min over t <= 1 s and runs {ratio.min():.6f}, at convergence min '
+              f'{at_ct.min():.6f}; t_conv median {np.median(ct):.3f} s, '
+              f'p95 {np.percentile(ct, 95):.3f} s')
     return 0
 
 
