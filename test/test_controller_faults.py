@@ -39,9 +39,10 @@ def _inputs(c, w, t):
     c.set_odom(t)
 
 
-def test_core_counts_motion_only_latches_done_and_restarts():
+@pytest.mark.parametrize('variant', ['bounded', 'passive', 'information'])
+def test_core_counts_motion_only_latches_done_and_restarts(variant):
     w = SimWorld(n_lines=1)
-    c = Controller(max_duration=2.0, input_timeout=0.1)
+    c = Controller(max_duration=2.0, input_timeout=0.1, variant=variant)
     states = {}
     for k in range(500):                       # 10 s at 50 Hz
         t = k * 0.02
