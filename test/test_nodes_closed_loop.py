@@ -51,3 +51,15 @@ def test_method_filter_one_line_below_0_01_within_8_s():
 def test_method_filter_three_lines_each_below_0_02_within_10_s():
     rec = run_loop(10.4, sim={'n_lines': 3}, estimator={'method': 'filter'}, clock='sim')
     _check(rec, 3, 10.0, 0.02)
+
+
+def test_information_variant_one_line_converges_below_0_01_within_8_s():
+    rec = run_loop(8.4, sim={'n_lines': 1}, controller={'variant': 'information'},
+                   clock='sim')
+    _check(rec, 1, 8.0, 0.01)
+
+
+def test_information_variant_three_lines_each_below_0_02_within_10_s():
+    rec = run_loop(10.4, sim={'n_lines': 3}, controller={'variant': 'information'},
+                   clock='sim')
+    _check(rec, 3, 10.0, 0.02)
