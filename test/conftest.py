@@ -4,6 +4,7 @@ Runs before any test module is imported, hence before anything imports rclpy.
 """
 
 import os
+import signal
 import sys
 
 # Make the package importable from a source checkout (`pytest test/...` does not put the
@@ -23,3 +24,8 @@ if not os.environ.get('ROS_DOMAIN_ID'):
 # Make generated message classes type-check field assignments (off by default in Jazzy),
 # so a wrongly typed field fails in the test instead of at publish time.
 os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
+
+# The Ctrl-C tests need SIGINT to raise KeyboardInterrupt, in this process and in the commands
+# it starts; a shell starts `pytest ... &` with SIGINT ignored, which both would inherit.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -274,3 +274,29 @@ def test_console_scripts_report_bad_parameters_in_one_line(tmp_path):
             p.kill()
             p.wait(5)
         p.stdout.close()
+
+
+def test_node_stops_on_sigint_right_after_ready_even_if_started_ignoring_it(tmp_path):
+    """A SIGINT sent on the 'ready' line stops a node that inherited SIGINT ignored.
+
+    ``estimator &`` in a script starts it so; the node's handler must be in place before
+    that line (exit 0, no hang).
+    """
+    _skip_without(['estimator'])
+    for _ in range(3):
+        p = subprocess.Popen([_script('estimator')], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+        try:
+            lines = []
+            for line in p.stdout:
+                lines.append(line)
+                if 'estimator ready' in line:
+                    break
+            p.send_signal(signal.SIGINT)
+            rest = p.communicate(timeout=60)[0]       # a hang guard
+            assert p.returncode == 0, ''.join(lines) + rest
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)

@@ -121,7 +121,7 @@ def test_phantoms_on_real_texture_die_and_true_lines_keep_their_ids(name, step):
                 true is None and ev.supported_fraction(e.ravel(), lsd) < ev.SUPPORT_FRACTION)
     runs = {i: _longest_run(v) for i, v in texture.items()}
     print(f'{name} step {step}: ids on true lines '
-          f'{ {i: sorted(set(v) - {None}) for i, v in on_true.items() if set(v) - {None}} }, '
+          f'{({i: sorted(set(v) - {None}) for i, v in on_true.items() if set(v) - {None}})}, '
           f'longest run on texture per id {runs}')
     assert max(runs.values()) <= 5, runs
     true_ids = [i for i, v in on_true.items() if set(v) - {None}]

@@ -231,7 +231,7 @@ class Stepper:
             if time.monotonic() > deadline:
                 raise RuntimeError(f'step to {self.now_ns / NS:.3f} s did not settle within '
                                    f'{self.timeout:g} s: pending '
-                                   f'{ {s.topic_name: k for s, k in pend.items()} }, '
+                                   f'{({s.topic_name: k for s, k in pend.items()})}, '
                                    f'next timer in {self._due_ns()} ns')
 
     def set_time(self, ns):

@@ -216,14 +216,16 @@ def run(node_class, args=None):
         print(f'{name}: cannot start: {_one_line(exc)}', file=sys.stderr)
         return 2
     node = None
+    # before the node exists: its 'ready' line must not precede the handlers (a SIGINT right
+    # after it was lost when the process had inherited SIGINT ignored, e.g. from `cmd &`)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         try:
             node = node_class()
         except (ValueError, ParameterException) as exc:
             print(f'{name}: cannot start: {_one_line(exc)}', file=sys.stderr)
             return 2
-        signal.signal(signal.SIGINT, _interrupt)
-        signal.signal(signal.SIGTERM, _interrupt)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         # wake up regularly: a Python signal handler only runs between bytecodes, and a node
