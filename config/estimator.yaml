@@ -9,15 +9,23 @@ estimator:
     # or 'filter' (the per-line EKF of docs/line_filter.md); both run on every message, so a
     # change at run time takes effect on the next estimate [one of observer, filter]
     method: observer
-    # observer gain alpha of eq. (obs_z) at the start of a line [0.001 .. 1e6]
-    # with the schedule below it decays to alpha_final as the line gets excited (exp(-int
-    # sigma_1^2 dt / alpha_info)): a fast transient, then a long average of the odometry
-    # noise (see docs/nodes.md)
-    alpha: 300.0
-    # gain schedule: alpha of a line decays to this value (0 = constant alpha) [0 .. 1e6]
+    # observer gain alpha of eq. (obs_z) of a line not yet informed [0.001 .. 1e6]
+    # with the schedule below it decays as the line accumulates information (I = int
+    # sigma_1^2 dt): like alpha_kappa / I down to alpha_final, the recursive-least-squares
+    # gain (see docs/nodes.md)
+    alpha: 100000.0
+    # gain schedule of each line: 'information' (1 / (1 / alpha + I / alpha_kappa), at least
+    # alpha_final) or 'exponential' (alpha_final + (alpha - alpha_final) exp(-I /
+    # alpha_info)); I = int sigma_1^2 dt the excitation the line received [one of
+    # information, exponential]
+    gain_schedule: information
+    # gain schedule: floor of the gain of a line (0 = constant alpha) [0 .. 1e6]
     alpha_final: 5.0
-    # gain schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e [1e-6 ..
-    # 1e6]
+    # information schedule: gain x information product once informed (the error decays like
+    # I^-alpha_kappa; 1 = least squares) [0.001 .. 1e6]
+    alpha_kappa: 10.0
+    # exponential schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e
+    # [1e-6 .. 1e6]
     alpha_info: 0.3
     # depth (m) of the initial guess chi_hat of a new line [0.05 .. 100]
     initial_depth: 1.0

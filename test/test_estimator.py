@@ -162,7 +162,8 @@ def test_rejects_bad_input_without_changing_state():
 
 
 def test_gain_schedule_follows_excitation():
-    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5, max_substep=0.005)
+    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5, max_substep=0.005,
+                  gain_schedule='exponential', gain_bucket=np.inf)
     assert e.gain(0.0) == pytest.approx(100.0)
     assert e.gain(0.5) == pytest.approx(5 + 95 / np.e)
     assert Estimator(alpha=100.0, alpha_final=0.0).gain(50.0) == 100.0
@@ -173,6 +174,29 @@ def test_gain_schedule_follows_excitation():
     assert np.all(r['gain'] < 100.0) and np.all(r['gain'] > 5.0)
     with pytest.raises(ValueError):
         e.set_params(alpha_info=0.0)
+
+
+def test_information_schedule_is_the_least_squares_gain():
+    """alpha(I) = max(alpha_final, 1 / (1 / alpha + I / alpha_kappa)); per-line gains."""
+    e = Estimator(alpha=1e5, alpha_final=5.0, alpha_kappa=10.0, max_substep=0.005)
+    assert e.gain_schedule == 'information'
+    assert e.gain(0.0) == pytest.approx(1e5)
+    assert e.gain(1e-4) == pytest.approx(1.0 / (1e-5 + 1e-5))      # halved at kappa / alpha
+    assert e.gain(1.0) == pytest.approx(10.0 / (1.0 + 1e-4))       # ~ kappa / I once informed
+    assert e.gain(100.0) == 5.0                                    # the floor
+    assert Estimator(alpha=1e5, alpha_final=0.0).gain(1.0) == 1e5  # constant
+    w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0)
+    r = _feed(e, w, 2.0)
+    assert np.all(e.info > 0)
+    # each line is integrated at (about) its own gain: within the bucket factor 1.5
+    own = np.array([e.gain(i) for i in e.info[[e.ids.tolist().index(i) for i in r['ids']]]])
+    assert np.all(r['gain'] >= own * (1 - 1e-12)) and np.all(r['gain'] <= 1.5 * own)
+    for bad in ({'gain_schedule': 'linear'}, {'alpha_kappa': 0.0}, {'alpha_kappa': np.inf}):
+        with pytest.raises(ValueError):
+            e.set_params(**bad)
+    assert e.gain_schedule == 'information' and e.alpha_kappa == 10.0
+    e.set_params(gain_schedule='exponential')
+    assert e.gain(0.3) == pytest.approx(5 + (1e5 - 5) / np.e)
 
 
 def test_convergence_monitor():

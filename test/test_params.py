@@ -74,9 +74,11 @@ def test_the_cores_have_the_schema_defaults():
     d = schema.defaults('estimator')
     e = Estimator()
     assert (d['alpha'], d['alpha_final'], d['alpha_info'], d['max_substep']) == (
-        300.0, 5.0, 0.3, 0.034)             # the tuned values of the former YAML file
+        1e5, 5.0, 0.3, 0.034)
+    assert (d['gain_schedule'], d['alpha_kappa']) == ('information', 10.0)
     assert e.alpha == d['alpha'] and e.alpha_final == d['alpha_final']
     assert e.alpha_info == d['alpha_info'] and e.obs.max_substep == d['max_substep']
+    assert e.gain_schedule == d['gain_schedule'] and e.alpha_kappa == d['alpha_kappa']
     for k in ('initial_depth', 'id_timeout', 'max_gap', 'odom_hold'):
         assert getattr(e, k) == d[k], k
     assert e.twists.smoothing == d['odom_smoothing']
@@ -227,7 +229,7 @@ def test_parse_override_reads_values_as_rcl():
 
 def test_generated_yaml_comments_and_values():
     text = generate.config_yaml('estimator')
-    assert '# observer gain alpha of eq. (obs_z)' in text and 'alpha: 300.0\n' in text
+    assert '# observer gain alpha of eq. (obs_z)' in text and 'alpha: 100000.0\n' in text
     assert '[0.0001 .. 0.1, read-only]' in text
     assert all(len(line) <= generate.WIDTH for line in text.splitlines())
     assert generate._num(1e-6) == '1.0e-06' and yaml.safe_load('x: 1.0e-06')['x'] == 1e-6

@@ -47,6 +47,9 @@ def initial_chi(h, initial_depth):
     return c / np.linalg.norm(c, axis=-1, keepdims=True) / float(initial_depth)
 
 
+#: The gain schedules of :meth:`Estimator.set_params`.
+GAIN_SCHEDULES = ('information', 'exponential')
+
 #: Odometry beyond these bounds (m/s, rad/s per component) is rejected as implausible: an
 #: absurd but finite twist would make the observer's integration arbitrarily stiff.
 MAX_SPEED = 100.0
@@ -189,10 +192,11 @@ class ConvergenceMonitor:
 class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
-    def __init__(self, extrinsic=None, alpha=300.0, max_substep=0.034, hysteresis=0.1,
+    def __init__(self, extrinsic=None, alpha=1e5, max_substep=0.034, hysteresis=0.1,
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
-                 alpha_final=5.0, alpha_info=0.3, gain_bucket=np.inf, odom_knots=False):
+                 alpha_final=5.0, alpha_info=0.3, gain_schedule='information',
+                 alpha_kappa=10.0, gain_bucket=1.5, odom_knots=False):
         """Create an empty estimator; see the module docstring for the parameters.
 
         The defaults are the estimator node's tuned ones: :mod:`active_sfm_lines.params`
@@ -205,11 +209,12 @@ class Estimator:
             raise ValueError(f'gain_bucket must be > 1, got {gain_bucket}')
         self.gain_bucket = float(gain_bucket)
         self.odom_knots = bool(odom_knots)
-        self.alpha_final = self.alpha_info = None
+        self.alpha_final = self.alpha_info = self.alpha_kappa = self.gain_schedule = None
         self.twists = TwistBuffer(self.extrinsic, buffer_duration, odom_smoothing)
         self.monitor = ConvergenceMonitor(convergence_rate)
         self.set_params(initial_depth=initial_depth, id_timeout=id_timeout, max_gap=max_gap,
-                        odom_hold=odom_hold, alpha_final=alpha_final, alpha_info=alpha_info)
+                        odom_hold=odom_hold, alpha_final=alpha_final, alpha_info=alpha_info,
+                        gain_schedule=gain_schedule, alpha_kappa=alpha_kappa)
         self.ids = np.zeros(0, np.int64)       # id of each observer row
         self.h_last = np.zeros((0, 3))         # last measured h per row
         self.t_last = np.zeros(0)              # stamp of h_last per row
@@ -218,19 +223,40 @@ class Estimator:
         self.resets = 0                        # intervals reset (gaps, missing odometry)
 
     def set_params(self, alpha=None, initial_depth=None, id_timeout=None, max_gap=None,
-                   odom_hold=None, alpha_final=None, alpha_info=None):
+                   odom_hold=None, alpha_final=None, alpha_info=None, gain_schedule=None,
+                   alpha_kappa=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
 
-        Gain schedule: with ``alpha_final`` > 0 the gain of a line decays from ``alpha`` to
-        ``alpha_final`` as exp(-I / alpha_info), I = int sigma_1^2 dt the excitation the line
-        has received (sigma_1^2 = (nu^T h)^2, the smaller eigenvalue of Omega Omega^T): a fast
-        transient, then a long averaging of the odometry noise, and a line that is poorly
-        excited keeps its high gain longer. ``alpha_final`` = 0: constant alpha.
+        Gain schedule of a line, from I = int sigma_1^2 dt, the excitation it has received
+        (sigma_1^2 = (nu^T h)^2, the smaller eigenvalue of Omega Omega^T, eq. omega; the
+        larger one is sigma_1^2 / h_k^2, so I measures the line's accumulated information
+        int Omega Omega^T dt up to that fixed shape):
+
+        * ``gain_schedule`` 'information' (default): alpha(I) = max(alpha_final,
+          1 / (1 / alpha + I / alpha_kappa)). The recursive-least-squares gain: the
+          linearised error of eq. (obs_z) decays at the rate alpha sigma_1^2, so while a
+          line is poorly informed (I < alpha_kappa / alpha) its gain stays near ``alpha``,
+          and once informed it falls like alpha_kappa / I. Its error then decays like
+          (I_0 / I)^alpha_kappa (not exponentially, but never stalled: a gain that decays
+          with time or by a fixed amount of excitation can reach its floor before a weakly
+          excited line has converged), and the noise is averaged over all the information
+          received, as least squares does (alpha_kappa = 1 is least squares itself; a
+          larger value trades some noise for the nonlinear transient of eq. chidyn).
+        * 'exponential': alpha(I) = alpha_final + (alpha - alpha_final) exp(-I / alpha_info).
+
+        ``alpha_final`` = 0: constant alpha (either schedule).
         """
         if alpha_final is not None and not (np.isfinite(alpha_final) and alpha_final >= 0):
             raise ValueError(f'alpha_final must be finite and >= 0, got {alpha_final}')
         if alpha_info is not None and not (np.isfinite(alpha_info) and alpha_info > 0):
             raise ValueError(f'alpha_info must be finite and > 0, got {alpha_info}')
+        if alpha_kappa is not None and not (np.isfinite(alpha_kappa) and alpha_kappa > 0):
+            raise ValueError(f'alpha_kappa must be finite and > 0, got {alpha_kappa}')
+        if gain_schedule is not None and gain_schedule not in GAIN_SCHEDULES:
+            raise ValueError(f"gain_schedule must be one of {', '.join(GAIN_SCHEDULES)}, "
+                             f'got {gain_schedule!r}')
+        if gain_schedule is not None:
+            self.gain_schedule = str(gain_schedule)
         checks = {'initial_depth': initial_depth, 'id_timeout': id_timeout, 'max_gap': max_gap}
         for name, v in checks.items():
             if v is not None and not (np.isfinite(v) and v > 0):
@@ -241,7 +267,7 @@ class Estimator:
             self.obs.set_gains(alpha)
             self.alpha0 = self.obs.alpha
         for name, v in dict(checks, odom_hold=odom_hold, alpha_final=alpha_final,
-                            alpha_info=alpha_info).items():
+                            alpha_info=alpha_info, alpha_kappa=alpha_kappa).items():
             if v is not None:
                 setattr(self, name, float(v))
 
@@ -254,8 +280,11 @@ class Estimator:
         """Observer gain for a line that received excitation ``info`` (see set_params)."""
         if not self.alpha_final:
             return self.alpha0
+        info = max(info, 0.0)
+        if self.gain_schedule == 'information':
+            return max(self.alpha_final, 1.0 / (1.0 / self.alpha0 + info / self.alpha_kappa))
         return float(self.alpha_final + (self.alpha0 - self.alpha_final) * math.exp(
-            -max(info, 0.0) / self.alpha_info))
+            -info / self.alpha_info))
 
     def add_odom(self, t, v_base, w_base):
         """Buffer an odometry twist given in base_link; ValueError if rejected."""
@@ -333,8 +362,10 @@ class Estimator:
         # their start (same gain)
         r0 = np.maximum(rows, 0)
         # lines whose gains are within a factor gain_bucket of each other share one update,
-        # with the largest of their gains (default: all lines of a message together, at the
-        # gain of the least excited one -- one observer update per message)
+        # with the largest of their gains (inf: all lines of a message together, at the
+        # gain of the least excited one -- one observer update per message; the default
+        # 1.5 keeps each line near its own gain, which the information schedule needs: a
+        # well-informed line given the gain of a poorly informed one is not averaged)
         gains = np.array([self.gain(i) for i in self.info.tolist()])
         bucket = (np.zeros(len(gains)) if not np.isfinite(self.gain_bucket)
                   else np.floor(np.log(gains) / np.log(self.gain_bucket)))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import inspect
 import math
 
-from ..core.estimator import Estimator
+from ..core.estimator import GAIN_SCHEDULES, Estimator
 from ..core.extrinsic import Extrinsic
 from ..core.line_filter import LineFilter
 from ..core.methods import METHODS, MethodEstimator
@@ -140,16 +140,23 @@ ESTIMATOR_CORE = (
           'message, so a change at run time takes effect on the next estimate',
           choices=METHODS),
     Param('alpha', _arg(Estimator, 'alpha'),
-          'observer gain alpha of eq. (obs_z) at the start of a line', 1e-3, 1e6,
-          note='with the schedule below it decays to alpha_final as the line gets excited '
-               '(exp(-int sigma_1^2 dt / alpha_info)): a fast transient, then a long '
-               'average of the odometry noise (see docs/nodes.md)'),
+          'observer gain alpha of eq. (obs_z) of a line not yet informed', 1e-3, 1e6,
+          note='with the schedule below it decays as the line accumulates information '
+               '(I = int sigma_1^2 dt): like alpha_kappa / I down to alpha_final, the '
+               'recursive-least-squares gain (see docs/nodes.md)'),
+    Param('gain_schedule', _arg(Estimator, 'gain_schedule'),
+          "gain schedule of each line: 'information' (1 / (1 / alpha + I / alpha_kappa), "
+          "at least alpha_final) or 'exponential' (alpha_final + (alpha - alpha_final) "
+          'exp(-I / alpha_info)); I = int sigma_1^2 dt the excitation the line received',
+          choices=GAIN_SCHEDULES),
     Param('alpha_final', _arg(Estimator, 'alpha_final'),
-          'gain schedule: alpha of a line decays to this value (0 = constant alpha)',
-          0.0, 1e6),
+          'gain schedule: floor of the gain of a line (0 = constant alpha)', 0.0, 1e6),
+    Param('alpha_kappa', _arg(Estimator, 'alpha_kappa'),
+          "information schedule: gain x information product once informed (the error "
+          'decays like I^-alpha_kappa; 1 = least squares)', 1e-3, 1e6),
     Param('alpha_info', _arg(Estimator, 'alpha_info'),
-          'gain schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e',
-          1e-6, 1e6),
+          'exponential schedule: excitation int sigma_1^2 dt over which the gain decays '
+          'by 1/e', 1e-6, 1e6),
     Param('initial_depth', _arg(Estimator, 'initial_depth'),
           'depth (m) of the initial guess chi_hat of a new line', 0.05, 100.0),
     Param('id_timeout', _arg(Estimator, 'id_timeout'),

@@ -60,8 +60,8 @@ class EstimatorNode(Node):
     def _on_set(self, params):
         kw = {}
         for prm in params:
-            if prm.name == 'method':
-                kw['method'] = prm.value
+            if prm.name in ('method', 'gain_schedule'):
+                kw[prm.name] = prm.value
             elif prm.name in RANGES:
                 kw[prm.name] = float(prm.value)
             elif prm.name == 'marker_half_length':
