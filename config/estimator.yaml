@@ -13,7 +13,7 @@ estimator:
     # with the schedule below it decays as the line accumulates information (I = int
     # sigma_1^2 dt): like alpha_kappa / I down to alpha_final, the recursive-least-squares
     # gain (see docs/nodes.md)
-    alpha: 100000.0
+    alpha: 300000.0
     # gain schedule of each line: 'information' (1 / (1 / alpha + I / alpha_kappa), at least
     # alpha_final) or 'exponential' (alpha_final + (alpha - alpha_final) exp(-I /
     # alpha_info)); I = int sigma_1^2 dt the excitation the line received [one of

@@ -104,8 +104,12 @@ def test_interpolation_beats_holding():
     err_knots = line_error(d, l, h, out_k['d'], out_k['l'], out_k['h'])[0]
     print(f'interpolated {err_interp:.2g}, with odometry knots {err_knots:.2g}, '
           f'held {err_held:.2g}')
-    assert err_interp < err_held / 5, (err_interp, err_held)
-    assert err_knots < err_interp / 1.5, (err_knots, err_interp)
+    # measured: interpolated 0.00025, knots 0.00088, held 0.075. Before the intervals
+    # integrated with a held twist were redone (issue 11) the first two were 0.0094 and
+    # 0.0041: the held twist, not the interpolation between samples, was the larger error.
+    assert err_interp < err_held / 50, (err_interp, err_held)
+    assert err_knots < err_held / 50, (err_knots, err_held)
+    assert err_interp < 1e-3 and err_knots < 2e-3, (err_interp, err_knots)
 
 
 def test_new_id_drop_timeout_and_gap_reset():
@@ -270,3 +274,43 @@ def test_lines_measured_apart_are_integrated_in_place(monkeypatch):
                         'gain'):
                 assert np.array_equal(r[key][j], ra[key][0]), (i, key)
     assert made == [] and apart > 20 and both.resets == 0
+
+
+def _held_first_and_covered_first(est_a, est_b, run):
+    """Feed est_a in log order (normals past the newest odometry: held twist) and est_b
+    with each normals message after the odometry sample that covers it."""
+    pending = []
+    for kind, i in run.events:
+        if kind == 'odom':
+            args = (run.odom_t[i], run.odom_v[i], run.odom_w[i])
+            est_a.add_odom(*args)
+            est_b.add_odom(*args)
+            while pending and pending[0][0] <= run.odom_t[i]:
+                est_b.add_normals(*pending.pop(0))
+        else:
+            est_a.add_normals(*run.normals[i])
+            if run.normals[i][0] <= est_b.twists.t[-1]:
+                est_b.add_normals(*run.normals[i])
+            else:
+                pending.append(run.normals[i])
+    assert not pending
+
+
+def test_intervals_integrated_with_a_held_twist_are_redone_when_covered(monkeypatch):
+    """A normals message past the newest odometry is integrated with the held twist for its
+    estimate, then again from its start once the odometry covering it arrives: the state is
+    that of an estimator that got the covering odometry first (to round-off)."""
+    from active_sfm_lines.sim.passive import passive_run
+    run = passive_run('rotation', duration=3.0, seed=0)     # 30 Hz normals, 50 Hz odometry
+    a, b = Estimator(run.extrinsic), Estimator(run.extrinsic)
+    _held_first_and_covered_first(a, b, run)
+    assert a.redone > 100 and b.redone == 0
+    assert np.array_equal(a.ids, b.ids)
+    assert np.allclose(a.obs.chi(), b.obs.chi(), rtol=1e-9, atol=1e-12)
+    assert np.allclose(a.obs.h_hat, b.obs.h_hat, rtol=0, atol=1e-12)
+    # without the redo the held twist's error stays in the state: it matters
+    monkeypatch.setattr(Estimator, '_redo', lambda self, t: None)
+    c, d = Estimator(run.extrinsic), Estimator(run.extrinsic)
+    _held_first_and_covered_first(c, d, run)
+    assert np.max(np.abs(c.obs.chi() - d.obs.chi())) > 1e3 * np.max(
+        np.abs(a.obs.chi() - b.obs.chi()))

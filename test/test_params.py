@@ -74,7 +74,7 @@ def test_the_cores_have_the_schema_defaults():
     d = schema.defaults('estimator')
     e = Estimator()
     assert (d['alpha'], d['alpha_final'], d['alpha_info'], d['max_substep']) == (
-        1e5, 5.0, 0.3, 0.034)
+        3e5, 5.0, 0.3, 0.034)
     assert (d['gain_schedule'], d['alpha_kappa']) == ('information', 10.0)
     assert e.alpha == d['alpha'] and e.alpha_final == d['alpha_final']
     assert e.alpha_info == d['alpha_info'] and e.obs.max_substep == d['max_substep']
@@ -229,7 +229,7 @@ def test_parse_override_reads_values_as_rcl():
 
 def test_generated_yaml_comments_and_values():
     text = generate.config_yaml('estimator')
-    assert '# observer gain alpha of eq. (obs_z)' in text and 'alpha: 100000.0\n' in text
+    assert '# observer gain alpha of eq. (obs_z)' in text and 'alpha: 300000.0\n' in text
     assert '[0.0001 .. 0.1, read-only]' in text
     assert all(len(line) <= generate.WIDTH for line in text.splitlines())
     assert generate._num(1e-6) == '1.0e-06' and yaml.safe_load('x: 1.0e-06')['x'] == 1e-6

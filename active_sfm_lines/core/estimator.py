@@ -17,7 +17,17 @@ constant over an interval.
 Option ``odom_knots`` (core only, off in the node for latency): every odometry sample inside
 [t0, t1] becomes a knot, with h nlerp-ed to it, and the interval is integrated piecewise, so
 the twist is piecewise linear through all the samples instead of linear between the ends
-(about 2x more accurate on a quickly changing motion, about 3x the cost).
+(about 3x the cost; with the held intervals redone, below, it is not more accurate: in
+test_estimator.py's quickly changing motion 0.00088 against 0.00025 for the ends only).
+
+Held twists: a normals message whose stamp is past the newest odometry sample is integrated
+at once with the held twist (its estimate is published without waiting), and the interval
+is integrated again from its start when the odometry covering it arrives
+(:meth:`Estimator.add_odom`), as :class:`line_filter.LineFilter` does. The held twist's
+error (its derivative times the hold, about 3e-3 rad/s at 50 Hz odometry in the rotation in
+place of the passive bags) is read by eq. (obs_z) as parallax; where a line is weakly
+excited the chi that explains it is large (the rate error over sigma_1). Redone, the
+rotation in place's lines end at 1e-4 to 8e-3 instead of 2e-3 to 5e-2.
 
 Intervals are never integrated across a hole: if t1 - t0 exceeds ``max_gap`` or the odometry
 does not cover [t0, t1] (a hole in the buffer longer than ``max_gap``), the interval is reset:
@@ -192,7 +202,7 @@ class ConvergenceMonitor:
 class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
-    def __init__(self, extrinsic=None, alpha=1e5, max_substep=0.034, hysteresis=0.1,
+    def __init__(self, extrinsic=None, alpha=3e5, max_substep=0.034, hysteresis=0.1,
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
                  alpha_final=5.0, alpha_info=0.3, gain_schedule='information',
@@ -221,6 +231,10 @@ class Estimator:
         self.info = np.zeros(0)                # excitation received per row, int sigma_1^2 dt
         self.t_normals = None                  # stamp of the newest normals message
         self.resets = 0                        # intervals reset (gaps, missing odometry)
+        # per id: an interval integrated with a held twist, to redo when odometry covers it:
+        # (t0, t1, h0, h1, alpha, observer state before, info before)
+        self._pend = {}
+        self.redone = 0                        # intervals re-integrated that way
 
     def set_params(self, alpha=None, initial_depth=None, id_timeout=None, max_gap=None,
                    odom_hold=None, alpha_final=None, alpha_info=None, gain_schedule=None,
@@ -287,8 +301,59 @@ class Estimator:
             -info / self.alpha_info))
 
     def add_odom(self, t, v_base, w_base):
-        """Buffer an odometry twist given in base_link; ValueError if rejected."""
+        """Buffer an odometry twist given in base_link; ValueError if rejected.
+
+        Intervals last integrated with a held twist (their normals stamp lay past the
+        newest odometry) and now covered are integrated again from their start with the
+        interpolated twist (:meth:`_redo`).
+        """
         self.twists.add(t, v_base, w_base)
+        if self._pend:
+            self._redo(float(t))
+
+    def _redo(self, t_odom):
+        """Re-integrate the pending held intervals ending at or before t_odom.
+
+        A twist held past the newest sample is off by its derivative times the hold (at
+        50 Hz odometry and 0.3 rad/s^2, about 3e-3 rad/s, a hundred times the
+        interpolation error); the observer reads that error as parallax, and where the
+        excitation sigma_1 is small the chi it implies, the rate error over sigma_1, is
+        large. The estimate published with the message keeps the held twist (no added
+        latency); the state the next interval starts from is the interpolated one, as in
+        :class:`line_filter.LineFilter`.
+        """
+        row_of = {int(i): r for r, i in enumerate(self.ids.tolist())}
+        groups = {}
+        for i, p in list(self._pend.items()):
+            if p[1] > t_odom:
+                continue
+            del self._pend[i]
+            r = row_of.get(i)
+            if r is None or self.t_last[r] != p[1]:
+                continue                       # dropped, or measured again since
+            groups.setdefault((p[0], p[1], p[4]), []).append((r, p))
+        for (t0, t1, alpha), items in groups.items():
+            rows = np.array([r for r, _ in items], np.int64)
+            for r, p in items:
+                self.obs.restore([r], p[5])
+            h0_keep = self.h_last[rows].copy()
+            self.h_last[rows] = np.array([p[2] for _, p in items])
+            try:
+                ok = self._update_rows(rows, np.array([p[3] for _, p in items]), t0, t1,
+                                       alpha)
+            except ValueError:
+                ok = False
+            self.h_last[rows] = h0_keep
+            if not ok:                         # cannot happen once covered; keep the held
+                continue                       # pragma: no cover
+            # the excitation of the interval, with the interpolated twist at t1
+            try:
+                nu, _ = self.twists.at_floats(t1, self.odom_hold)
+            except ValueError:                 # pragma: no cover - covered above
+                continue
+            s2 = self.obs.estimates(rows, nu).sigma2[:, 0]
+            self.info[rows] = np.array([p[6] for _, p in items]) + s2 * (t1 - t0)
+            self.redone += len(rows)
 
     def _update_rows(self, rows, h1, t0, t1, alpha):
         """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
@@ -369,12 +434,21 @@ class Estimator:
         gains = np.array([self.gain(i) for i in self.info.tolist()])
         bucket = (np.zeros(len(gains)) if not np.isfinite(self.gain_bucket)
                   else np.floor(np.log(gains) / np.log(self.gain_bucket)))
+        held = self.twists._t and t > self.twists._t[-1]
+        for i in ids.tolist():
+            self._pend.pop(int(i), None)
         for t0, b in {(self.t_last[r], bucket[r]) for r in rows[known].tolist()}:
             sel = np.flatnonzero(known & (self.t_last[r0] == t0) & (bucket[r0] == b))
+            g = gains[rows[sel]].max()
+            snaps = [self.obs.snapshot([r]) for r in rows[sel].tolist()] if held else ()
             try:
-                ok = self._update_rows(rows[sel], h[sel], t0, t, gains[rows[sel]].max())
+                ok = self._update_rows(rows[sel], h[sel], t0, t, g)
             except ValueError:
                 ok = False
+            if held and ok:             # integrated with a held twist: redo when covered
+                for j, r, sn in zip(sel.tolist(), rows[sel].tolist(), snaps):
+                    self._pend[int(ids[j])] = (t0, t, self.h_last[r].copy(), h[j].copy(),
+                                               g, sn, float(self.info[r]))
             reset[sel] = not ok
             gains_used[sel] = gains[rows[sel]].max()
             self.resets += int(not ok)
@@ -414,6 +488,7 @@ class Estimator:
         self.twists = TwistBuffer(self.extrinsic, self.twists.duration, self.twists.smoothing)
         self.monitor.tracks.clear()
         self.t_normals = None
+        self._pend.clear()
 
     def _keep(self, keep):
         self.obs.drop(np.flatnonzero(~keep))

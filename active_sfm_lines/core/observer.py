@@ -283,6 +283,20 @@ class LineObserver:
         self._memo = [m for m, kept in zip(self._memo, keep.tolist()) if kept]
         self._resized()
 
+    def snapshot(self, rows):
+        """Copy of the state of the rows (index list), for :meth:`restore`."""
+        rows = list(rows)
+        return (self.h_hat[rows].copy(), self.chi_ab[rows].copy(), self.k[rows].copy(),
+                self.failed[rows].copy(), [self._memo[r] for r in rows])
+
+    def restore(self, rows, snap):
+        """Put back the state of the rows saved by :meth:`snapshot` (the same rows)."""
+        rows = list(rows)
+        h, c, k, f, memo = snap
+        self.h_hat[rows], self.chi_ab[rows], self.k[rows], self.failed[rows] = h, c, k, f
+        for r, m in zip(rows, memo):
+            self._memo[r] = m
+
     def rhs(self, h, nu, omega, H=None):
         """Return the observer vector field f(h_hat, chi_ab) of the bank for fixed inputs.
 
