@@ -130,7 +130,7 @@ def test_params_file_is_used(sim_bag, tmp_path, capsys):
     p = rp.estimator_params(str(yml))
     assert p['alpha'] == 50.0 and p['initial_depth'] == 3.0 and p['alpha_final'] == 0.0
     assert p['max_substep'] == 0.034          # node default: the file does not set it
-    assert rp.estimator_params()['alpha'] == 300.0          # node default = config/estimator.yaml
+    assert rp.estimator_params()['alpha'] == 300000.0       # node default = config/estimator.yaml
     out = tmp_path / 'o'
     assert run_cli(['replay', str(sim_bag), '-o', str(out), '--no-figures', '--params-file',
                     str(yml)], capsys)[0] == 0
@@ -162,7 +162,7 @@ def test_no_file_config_file_and_one_key_files_give_identical_outputs(
     frame.write_text('/**:\n  ros__parameters:\n    camera_frame: camera_optical_frame\n')
     runs = {'bare': [], 'config': ['--params-file', config_file('estimator')],
             'half': ['--params-file', str(half)], 'frame': ['--params-file', str(frame)],
-            'int': ['-p', 'alpha:=300'],              # an integer for a double
+            'int': ['-p', 'alpha:=300000'],           # an integer for a double
             'layered': ['--params-file', config_file('estimator'), '--params-file', str(half),
                         '-p', 'marker_half_length:=1.0']}
     got = {}
@@ -394,7 +394,7 @@ def test_estimator_params_match_the_node_declarations():
         assert schema.ranges(schema.ESTIMATOR)[k] == (lo, hi), k
     with pytest.raises(ValueError, match='alpha = 0 outside its range'):
         rp.estimator_params('', {'alpha': 0.0})
-    assert p['alpha'] == 300.0 and p['camera_frame'] == 'camera_optical_frame'
+    assert p['alpha'] == 300000.0 and p['camera_frame'] == 'camera_optical_frame'
     assert Path(rp.default_params_file()).name == 'estimator.yaml'
     assert os.path.exists(rp.default_params_file())
 
