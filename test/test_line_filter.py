@@ -228,7 +228,8 @@ def noise_free():
     for bag in BAGS:
         run = passive_run(bag, seed=0)
         out[bag] = {'batch': _batch(run), 'matched': _filter(run, MATCHED_NOISE_FREE)[0],
-                    'default': _filter(run, DEFAULT)[0]}
+                    'default': _filter(run, DEFAULT)[0],
+                    'exact_odometry': _filter(run, dict(DEFAULT, noise_twist=0.0))[0]}
     return out
 
 
@@ -239,11 +240,20 @@ def test_noise_free_filter_told_the_noise_within_3x_of_batch_and_5e_4(noise_free
         assert np.all(r['batch'] <= 5e-4), (bag, r)
 
 
+def test_noise_free_filter_with_exact_odometry_reproduces_the_batch(noise_free):
+    """noise_h 5e-4, noise_twist 0: the same least squares as the batch but for the prior,
+    almost flat (PRIOR_CHI_SCALE): measured ratios 0.96 to 1.00 on every line of every bag
+    (with the former prior std 1 / initial_depth: up to 4.1x on the rotation in place)."""
+    for bag, r in noise_free.items():
+        ratio = r['exact_odometry'] / r['batch']
+        assert np.all(ratio <= 1.15) and np.all(ratio >= 0.85), (bag, ratio)
+
+
 @pytest.mark.xfail(strict=True, reason='with the noisy bags\' parameters (noise_h 5e-4, '
                    'noise_twist 0.02) the filter forgets at the rate 2 % twist noise implies '
-                   'and stays at that accuracy on exact data: seed 0 gives arc line 1 5.8x '
-                   '(1.2e-5), rotation lines 2 and 3 5.0e-4 (12.7x) and 5.9e-4, creep line 2 '
-                   '3.5x (9.7e-6); see bench/accept_filter.py')
+                   'and stays at that accuracy on exact data: seed 0 gives the rotation in '
+                   'place line 2 4.6e-4 (12x the batch) and line 3 8.4e-4 (2.5x); the other '
+                   'bags pass (at most 2.7x); see bench/accept_filter.py')
 def test_noise_free_filter_with_default_parameters_within_3x_of_batch_and_5e_4(noise_free):
     for bag, r in noise_free.items():
         assert np.all(r['default'] <= 3 * r['batch']), (bag, r)

@@ -26,9 +26,13 @@ Model
   tangent axis, as :func:`simulation.perturb_normals` applies it.
 * Prior of a new line: h from its first normal (std noise_h), chi = b1 / initial_depth (b1 the
   in-plane unit vector nearest the camera x axis, as :func:`estimator.initial_chi`), with std
-  ``prior_chi`` (1/m, default 1 / initial_depth) on each tangent component of chi: any
-  direction in the plane and depths from about initial_depth / 2 to infinity within one
-  sigma.
+  ``prior_chi`` (1/m, default :data:`PRIOR_CHI_SCALE` / initial_depth) on each tangent
+  component of chi: almost flat, any direction in the plane and depths from about
+  initial_depth / 10 to infinity within one sigma. A tighter prior (1 / initial_depth, the
+  former default) is information the batch does not have: on the weakly excited lines of the
+  passive bags it held the noise-free estimates up to 11x (rotation) and 3x (creep) away from
+  the batch's even with exact odometry (noise_twist 0); with the flat prior and noise_twist 0
+  the filter reproduces the batch on every line of every bag (ratios 0.96 to 1.00).
 * Chart updates: delta = K r, (Q, c) <- retract(Q, c, delta), P <- P - K S K^T.
 * Held poses: a normals message whose stamp is past the newest odometry sample is processed
   at once with the held twist (for its outputs), and re-applied from the line's previous
@@ -63,6 +67,10 @@ from . import line_model as lm
 from .dead_reckoning import DeadReckoner, _mtv, relative
 from .extrinsic import Extrinsic
 from .geometry import check_finite
+
+#: Default prior std of chi (1/m) times initial_depth: an almost flat prior (see the module
+#: docstring).
+PRIOR_CHI_SCALE = 10.0
 
 
 class LineFilter:
@@ -101,7 +109,8 @@ class LineFilter:
 
         ``noise_h`` (rad, > 0): std of the normals per tangent axis; ``noise_twist`` (>= 0):
         relative std of each odometry twist component; ``initial_depth`` (m, > 0);
-        ``prior_chi`` (1/m, > 0; default 1 / initial_depth, following it until set);
+        ``prior_chi`` (1/m, > 0; default PRIOR_CHI_SCALE / initial_depth, following it until
+        set);
         ``id_timeout``, ``max_gap`` (s, > 0); ``odom_hold`` (s, >= 0); ``converged_std``
         (> 0): a line is reported converged when std_max is at most this. New values apply
         from the next message on (priors: to lines started or reset after the change).
@@ -121,7 +130,7 @@ class LineFilter:
         if prior_chi is not None:
             self._prior_chi_given = True
         elif not getattr(self, '_prior_chi_given', False):
-            self.prior_chi = 1.0 / self.initial_depth
+            self.prior_chi = PRIOR_CHI_SCALE / self.initial_depth
 
     @property
     def n_lines(self):
