@@ -71,8 +71,11 @@ def test_both_methods_meet_the_closed_loop_bounds(n_lines, horizon, threshold, s
 
 @pytest.mark.parametrize('n_lines, horizon, threshold', [
     pytest.param(*CASES[0], marks=pytest.mark.xfail(strict=True, reason=(
-        'issue 11 item 4 not met with the default observer schedule (300 -> 5 over 0.3): '
-        'one line, seed 1, observer below 0.01 from 3.07 s, filter from 3.47 s'))),
+        'issue 11 item 4 not met: one line, seed 1, the observer (information schedule) '
+        'below 0.01 from 3.27 s, the filter from 3.47 s. On that run the batch fit of the '
+        'same messages is no better than the filter (at 3 s: 1.28e-2 against 1.25e-2): '
+        'the twist noise of that seed, not the filter, sets the time. Over seeds 0..5 the '
+        "filter's median is 0.53 s, the observer's 2.65 s"))),
     CASES[1]])
 def test_filter_at_least_as_fast_as_the_observer(n_lines, horizon, threshold):
     for seed in (0, 1):
