@@ -277,8 +277,11 @@ def test_lines_measured_apart_are_integrated_in_place(monkeypatch):
 
 
 def _held_first_and_covered_first(est_a, est_b, run):
-    """Feed est_a in log order (normals past the newest odometry: held twist) and est_b
-    with each normals message after the odometry sample that covers it."""
+    """Feed est_a in log order and est_b with each normals message after its odometry.
+
+    est_a sees normals past the newest odometry (held twist); est_b gets each normals
+    message after the odometry sample that covers it.
+    """
     pending = []
     for kind, i in run.events:
         if kind == 'odom':
@@ -297,9 +300,12 @@ def _held_first_and_covered_first(est_a, est_b, run):
 
 
 def test_intervals_integrated_with_a_held_twist_are_redone_when_covered(monkeypatch):
-    """A normals message past the newest odometry is integrated with the held twist for its
+    """An interval integrated with a held twist is redone once the odometry covers it.
+
+    A normals message past the newest odometry is integrated with the held twist for its
     estimate, then again from its start once the odometry covering it arrives: the state is
-    that of an estimator that got the covering odometry first (to round-off)."""
+    that of an estimator that got the covering odometry first (to round-off).
+    """
     from active_sfm_lines.sim.passive import passive_run
     run = passive_run('rotation', duration=3.0, seed=0)     # 30 Hz normals, 50 Hz odometry
     a, b = Estimator(run.extrinsic), Estimator(run.extrinsic)

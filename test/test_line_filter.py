@@ -241,9 +241,12 @@ def test_noise_free_filter_told_the_noise_within_3x_of_batch_and_5e_4(noise_free
 
 
 def test_noise_free_filter_with_exact_odometry_reproduces_the_batch(noise_free):
-    """noise_h 5e-4, noise_twist 0: the same least squares as the batch but for the prior,
+    """With exact odometry (noise_twist 0) the filter is the batch's least squares.
+
+    noise_h 5e-4, noise_twist 0: the same least squares as the batch but for the prior,
     almost flat (PRIOR_CHI_SCALE): measured ratios 0.96 to 1.00 on every line of every bag
-    (with the former prior std 1 / initial_depth: up to 4.1x on the rotation in place)."""
+    (with the former prior std 1 / initial_depth: up to 4.1x on the rotation in place).
+    """
     for bag, r in noise_free.items():
         ratio = r['exact_odometry'] / r['batch']
         assert np.all(ratio <= 1.15) and np.all(ratio >= 0.85), (bag, ratio)
