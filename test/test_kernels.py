@@ -66,6 +66,39 @@ def test_observer_kernel_matches_numpy_over_a_sequence(seed):
         assert ks == {0, 1, 2}
 
 
+def test_observer_per_line_gains_equal_one_update_per_line():
+    """update(alpha=[...]): each line at its own gain, kernels and numpy alike.
+
+    The sub-step count follows the largest gain; with max_substep setting it, one update
+    with three gains equals three updates of one row each at its gain, to round-off.
+    """
+    rng = np.random.default_rng(3)
+    h = _unit(rng, 3)
+    chi = np.cross(h, rng.normal(size=(3, 3)))
+    gains = [5.0, 300.0, 2000.0]
+    a, b = _pair(max_substep=0.002)
+    c, _ = _pair(max_substep=0.002)
+    for o in (a, b, c):
+        o.reset(h, chi)
+    tw = (rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.3)
+    for _ in range(20):
+        h1 = h + 0.01 * rng.normal(size=(3, 3))
+        h1 /= np.linalg.norm(h1, axis=-1, keepdims=True)
+        tw1 = (tw[0] + 0.05 * rng.normal(size=3), tw[1] + 0.05 * rng.normal(size=3))
+        a.update(h, h1, tw, tw1, 1 / 30, alpha=gains)
+        b.update(h, h1, tw, tw1, 1 / 30, alpha=np.array(gains))
+        for i, g in enumerate(gains):
+            c.update(h[i:i + 1], h1[i:i + 1], tw, tw1, 1 / 30, rows=[i], alpha=g)
+        _same_state(a, b, 1e-12)
+        _same_state(a, c, 1e-12)
+        h, tw = h1, tw1
+    assert np.ptp(a.chi_ab) > 0
+    with pytest.raises(ValueError):
+        a.update(h, h, tw, tw, 1 / 30, alpha=gains[:2])
+    with pytest.raises(ValueError):
+        a.update(h, h, tw, tw, 1 / 30, alpha=[5.0, -1.0, 2.0])
+
+
 def test_observer_kernel_per_line_twists_and_clamp():
     rng = np.random.default_rng(7)
     h = _unit(rng, 4)

@@ -331,9 +331,10 @@ class Estimator:
             r = row_of.get(i)
             if r is None or self.t_last[r] != p[1]:
                 continue                       # dropped, or measured again since
-            groups.setdefault((p[0], p[1], p[4]), []).append((r, p))
-        for (t0, t1, alpha), items in groups.items():
+            groups.setdefault((p[0], p[1]), []).append((r, p))
+        for (t0, t1), items in groups.items():
             rows = np.array([r for r, _ in items], np.int64)
+            alpha = np.array([p[4] for _, p in items])
             for r, p in items:
                 self.obs.restore([r], p[5])
             h0_keep = self.h_last[rows].copy()
@@ -360,6 +361,8 @@ class Estimator:
         if np.any(rows[1:] < rows[:-1]):    # bank order: all rows are then the whole bank
             order = np.argsort(rows)
             rows, h1 = rows[order], h1[order]
+            if np.ndim(alpha):
+                alpha = np.asarray(alpha)[order]
         if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
             return False
         try:
@@ -426,31 +429,33 @@ class Estimator:
         # integrate the known lines, grouped by the stamp of their previous measurement and
         # their start (same gain)
         r0 = np.maximum(rows, 0)
-        # lines whose gains are within a factor gain_bucket of each other share one update,
-        # with the largest of their gains (inf: all lines of a message together, at the
-        # gain of the least excited one -- one observer update per message; the default
-        # 1.5 keeps each line near its own gain, which the information schedule needs: a
-        # well-informed line given the gain of a poorly informed one is not averaged)
+        # the lines of one previous stamp share one observer update, each at the largest
+        # gain of the lines within a factor gain_bucket of its own (inf: all at the gain of
+        # the least excited one; the default 1.5 keeps each line near its own gain, which
+        # the information schedule needs: a well-informed line given the gain of a poorly
+        # informed one is not averaged)
         gains = np.array([self.gain(i) for i in self.info.tolist()])
         bucket = (np.zeros(len(gains)) if not np.isfinite(self.gain_bucket)
                   else np.floor(np.log(gains) / np.log(self.gain_bucket)))
         held = self.twists._t and t > self.twists._t[-1]
         for i in ids.tolist():
             self._pend.pop(int(i), None)
-        for t0, b in {(self.t_last[r], bucket[r]) for r in rows[known].tolist()}:
-            sel = np.flatnonzero(known & (self.t_last[r0] == t0) & (bucket[r0] == b))
-            g = gains[rows[sel]].max()
+        for t0 in {self.t_last[r] for r in rows[known].tolist()}:
+            sel = np.flatnonzero(known & (self.t_last[r0] == t0))
+            # one update for the group, each line at the largest gain of its bucket
+            bs = bucket[rows[sel]]
+            g = np.array([gains[rows[sel]][bs == b].max() for b in bs.tolist()])
             snaps = [self.obs.snapshot([r]) for r in rows[sel].tolist()] if held else ()
             try:
                 ok = self._update_rows(rows[sel], h[sel], t0, t, g)
             except ValueError:
                 ok = False
             if held and ok:             # integrated with a held twist: redo when covered
-                for j, r, sn in zip(sel.tolist(), rows[sel].tolist(), snaps):
+                for j, r, sn, gj in zip(sel.tolist(), rows[sel].tolist(), snaps, g.tolist()):
                     self._pend[int(ids[j])] = (t0, t, self.h_last[r].copy(), h[j].copy(),
-                                               g, sn, float(self.info[r]))
+                                               gj, sn, float(self.info[r]))
             reset[sel] = not ok
-            gains_used[sel] = gains[rows[sel]].max()
+            gains_used[sel] = g
             self.resets += int(not ok)
         dt_known = t - self.t_last[rows[known]]
         if np.any(known):

@@ -238,8 +238,9 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
     or (``per_line``) lists of them. ``memo``: per line, the field at the end of the
     previous interval with the inputs it depends on (k, h, nu, omega) and its gains, so
     that consecutive intervals build the shared one once (only H is rebuilt if alpha or
-    h_min changed); a hit is exact (same inputs, same floats). Returns the new (h_hat,
-    chi_ab, ks, failed) lists and the new memo; ValueError if every line failed.
+    h_min changed); a hit is exact (same inputs, same floats). ``alpha``: the gain, or a
+    list of one gain per line (the sub-step count follows the largest). Returns the new
+    (h_hat, chi_ab, ks, failed) lists and the new memo; ValueError if every line failed.
     """
     n = len(ks)
     if per_line:
@@ -259,7 +260,8 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         c = chi_norm(b, k, xa, xb)
         if c > chi:
             chi = c
-    n_sub = n_substeps(dt, max_substep, alpha, nu, om, chi)
+    alphas = alpha if isinstance(alpha, list) else [alpha] * n      # one gain per line
+    n_sub = n_substeps(dt, max_substep, max(alphas), nu, om, chi)
     out_h, out_c, failed, new_memo = [], [], [], []
     for i in range(n):
         k = ks[i]
@@ -281,10 +283,10 @@ def observer_update(h_hat, chi_ab, ks, h0, h1, tw0, tw1, dt, per_line, alpha, ma
         start = m[1] if m is not None and m[0] == key else None
         if k == 2:
             hh, xa, xb, f, F = _line(h_hat[i], xa, xb, a, b, n0, o0, n1, o1, n_sub, dt,
-                                     alpha, h_min, chi_min, chi_max, start)
+                                     alphas[i], h_min, chi_min, chi_max, start)
         else:
             hh, xa, xb, f, F = _line(_perm(h_hat[i], k), xa, xb, _perm(a, k), _perm(b, k),
-                                     n0, o0, n1, o1, n_sub, dt, alpha, h_min, chi_min,
+                                     n0, o0, n1, o1, n_sub, dt, alphas[i], h_min, chi_min,
                                      chi_max, start)
             hh = _unperm(hh, k)
             if k == 1:

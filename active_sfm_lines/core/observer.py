@@ -312,21 +312,32 @@ class LineObserver:
         :func:`dynamics.paper_twist`) at the ends, each (3,) or (N, 3). ``rows``: the distinct
         row numbers of the N lines to propagate, in the order of h0 and h1 (default: the
         whole bank, N = :attr:`n_lines`); the others are left as they are. ``alpha``: the gain
-        of this interval (default: the bank's).
+        of this interval (default: the bank's), or one gain per line (N,).
 
         A bank that uses the scalar kernels (:mod:`.kernels`, the same scheme on Python
         floats) sends anything they do not accept, bad input included, to this numpy path,
         which also raises the errors. ValueError if every line diverged; the state is then
         left unchanged.
         """
-        alpha = self.alpha if alpha is None else _check_alpha(alpha)
         if rows is not None:
             rows = np.asarray(rows, np.intp).reshape(-1)
         n = self.n_lines if rows is None else len(rows)
+        if alpha is None:
+            alpha = self.alpha
+        elif np.ndim(alpha) == 0:
+            alpha = _check_alpha(alpha)
+        else:                                    # one gain per line
+            alpha = [_check_alpha(a) for a in np.asarray(alpha, float).reshape(-1).tolist()]
+            if len(alpha) != n:
+                raise ValueError(f'expected {n} gains, got {len(alpha)}')
+            if len(set(alpha)) == 1:
+                alpha = alpha[0]
         if self._scalar:
             args = _scalar_inputs(h0, h1, twist0, twist1, dt, n)
             if args is not None:
                 return self._update_scalar(rows, alpha, *args)
+        if isinstance(alpha, list):              # numpy path: one update per distinct gain
+            return self._update_per_gain(h0, h1, twist0, twist1, dt, rows, alpha)
         h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
         h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
         if len(h0) != n or len(h1) != n:
@@ -346,6 +357,23 @@ class LineObserver:
         else:
             self.h_hat[rows], self.chi_ab[rows], self.k[rows] = hh, cc, k
             self.failed[rows] = failed
+
+    def _update_per_gain(self, h0, h1, twist0, twist1, dt, rows, alpha):
+        """:meth:`update` with one gain per line on the numpy path: a call per distinct gain."""
+        rows = np.arange(self.n_lines) if rows is None else rows
+        h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
+        h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
+        if len(h0) != len(rows) or len(h1) != len(rows):
+            raise ValueError(f'expected {len(rows)} normals, got {len(h0)} and {len(h1)}')
+        a = np.array(alpha)
+
+        def part(x, sel):
+            x = np.asarray(x, float)
+            return x[sel] if x.ndim == 2 else x
+        for g in sorted(set(alpha)):
+            sel = np.flatnonzero(a == g)
+            self.update(h0[sel], h1[sel], tuple(part(x, sel) for x in twist0),
+                        tuple(part(x, sel) for x in twist1), dt, rows=rows[sel], alpha=g)
 
     def _integrate(self, hh0, cc0, k, h0, h1, nu0, om0, nu1, om1, dt, alpha):
         """RK4 over one interval on numpy for lines in state (hh0, cc0, k); see :meth:`update`.
