@@ -52,6 +52,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _sim_args(p):
+    from .core.law import VARIANTS
     from .core.simulation import SimConfig
     d = SimConfig()     # the paper's setup (Sec. IV-A): the defaults of simulate, montecarlo
     p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
@@ -67,9 +68,12 @@ def _sim_args(p):
     p.add_argument('--sigma-des', type=float, nargs=2, default=tuple(d.sigma_des),
                    metavar=('S1', 'S2'),
                    help='target eigenvalues sigma^2 ({:g} {:g})'.format(*d.sigma_des))
-    p.add_argument('--variant', choices=('bounded', 'paper'), default=d.variant,
-                   help="control law: 'bounded' (default, damped null space, |nu| <= nu-max) "
-                        "or 'paper' (eq. control_law as printed: |nu| grows like exp(k2 t))")
+    p.add_argument('--variant', choices=VARIANTS, default=d.variant,
+                   help="control law: 'bounded' (default, damped null space, |nu| <= nu-max), "
+                        "'paper' (eq. control_law as printed: |nu| grows like exp(k2 t)), "
+                        "'passive' (constant velocity in the start direction, same hold) or "
+                        "'information' (the least-known line's information grows fastest, "
+                        'docs/information_law.md)')
     p.add_argument('--nu-max', type=float, default=d.nu_max,
                    help=f'speed bound, bounded law (m/s, {d.nu_max:g})')
     p.add_argument('--nu0', type=float, default=d.nu0,
@@ -80,6 +84,14 @@ def _sim_args(p):
     p.add_argument('--noise-h', type=float, default=0.0, help='angular noise on h (rad)')
     p.add_argument('--noise-twist', type=float, default=0.0,
                    help='relative noise on each measured twist component')
+    p.add_argument('--estimator', choices=('observer', 'filter'), default=d.estimator,
+                   help="'observer' (eq. obs_z, default) or 'filter' (the line EKF, one per "
+                        'run: slow)')
+    p.add_argument('--alpha-final', type=float, default=d.alpha_final,
+                   help='observer gain schedule as the estimator node: alpha decays to this '
+                        f'value with the excitation (0 = constant alpha, {d.alpha_final:g})')
+    p.add_argument('--alpha-info', type=float, default=d.alpha_info,
+                   help=f'excitation over which alpha decays by 1/e ({d.alpha_info:g})')
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
 
 
@@ -101,6 +113,9 @@ def _check_sim(a, runs=1, copies=1):
     g.number('--nu0', a.nu0, 0.0, NU_ABORT, lo_open=True)
     g.number('--noise-h', a.noise_h, 0.0, 1.0)
     g.number('--noise-twist', a.noise_twist, 0.0, 1.0)
+    est = schema.ranges(schema.ESTIMATOR_CORE)
+    g.number('--alpha-final', a.alpha_final, *est['alpha_final'])
+    g.number('--alpha-info', a.alpha_info, *est['alpha_info'])
     g.integer('--runs', runs, 1, sys.maxsize)
     steps = int(round(a.duration / a.dt)) + 1
     g.check_memory(copies * sim_memory(steps, runs, a.lines), f'{a.cmd} of {runs} run(s) x '
@@ -126,7 +141,8 @@ def _config(a):
     from .core.simulation import SimConfig
     return SimConfig(duration=a.duration, dt=a.dt, alpha=a.alpha, k1=a.k1, k2=a.k2,
                      sigma_des=tuple(a.sigma_des), variant=a.variant, nu_max=a.nu_max,
-                     nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist)
+                     nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist,
+                     estimator=a.estimator, alpha_final=a.alpha_final, alpha_info=a.alpha_info)
 
 
 def _run(cfg, a, runs=1):
@@ -192,8 +208,55 @@ def cmd_simulate(a):
     return 0
 
 
+def _variants(a):
+    """Return the variants of ``montecarlo --compare`` in table order (passive first)."""
+    from .core.law import VARIANTS
+    return [v for v in ('passive', 'bounded', 'paper', 'information')
+            if v in (VARIANTS if a.variants is None else a.variants.split(','))]
+
+
+def _compare(a, cfg):
+    """Every law variant on the same seeded lines (and noise draws): one table row each."""
+    from .core import metrics
+    from .core.simulation import SimConfig
+    rows = []
+    for v in _variants(a):
+        res = _run(SimConfig(**{**cfg.__dict__, 'variant': v}), a, runs=a.runs)
+        rows.append((v, metrics.compare_summary(res)))
+        if res.stopped:
+            print(f'{v}: batch stopped at t = {res.stopped[0]:.2f} s: {res.stopped[1]}')
+        del res                     # one batch in memory at a time (check_montecarlo)
+    print(metrics.format_compare(rows))
+    base = dict(rows).get('passive')
+    for v, s in rows:
+        if base is None or v == 'passive':
+            continue
+        ratio = []
+        for q in ('median', 'p95'):
+            b, x = base['convergence_time'][q], s['convergence_time'][q]
+            ratio.append('n/a' if x is None else ('inf' if b is None else f'{b / x:.2f}x'))
+        print(f'{v}: passive / {v} time to 0.01, median {ratio[0]}, p95 {ratio[1]}')
+    _write_json(a, {'base': a.base, 'lines_per_run': a.lines, 'runs': a.runs,
+                    'seed': a.seed, 'noise_h': a.noise_h, 'noise_twist': a.noise_twist,
+                    'estimator': a.estimator, 'alpha': a.alpha,
+                    'alpha_final': a.alpha_final, 'nu_max': a.nu_max, 'nu0': a.nu0,
+                    'variants': dict(rows)})
+    return 0
+
+
 def check_montecarlo(a):
-    """montecarlo: arguments, memory of the batch, --json."""
+    """montecarlo: arguments, memory of the batch, --variants, --json."""
+    from .core.law import VARIANTS
+    if a.variants is not None:
+        if not a.compare:
+            raise UsageError('--variants needs --compare')
+        names = a.variants.split(',')
+        for v in names:
+            if v not in VARIANTS:
+                raise UsageError(f'unknown variant {v!r} in --variants (variants: '
+                                 f'{", ".join(VARIANTS)})')
+        if len(set(names)) != len(names):
+            raise UsageError(f'--variants lists a variant twice: {a.variants!r}')
     _check_sim(a, runs=a.runs)
 
 
@@ -202,6 +265,8 @@ def cmd_montecarlo(a):
     import numpy as np
     from .core import metrics
     cfg = _config(a)
+    if a.compare:
+        return _compare(a, cfg)
     res = _run(cfg, a, runs=a.runs)
     ct = res.convergence_time()
     s = metrics.montecarlo_summary(res.error[-1], ct)
@@ -260,7 +325,8 @@ def cmd_demo(a):
     from .demo import run_demo
     s, paths = run_demo(a.duration, a.lines, a.seed, a.output, a.measurements,
                         record=a.record, storage=a.storage, overwrite=a.overwrite,
-                        written=a.written, deterministic=a.deterministic)
+                        written=a.written, deterministic=a.deterministic,
+                        variant=a.variant)
     for ln in s['lines']:
         c = ln['convergence_time']
         print(f"line {ln['id']}: final error {ln['error']:.3g}, convergence time "
@@ -359,6 +425,7 @@ def _interrupted(a, exc=None):
 
 def build_parser():
     """Build the ``active-sfm-lines`` argument parser (errors raise one-line UsageErrors)."""
+    from .core.law import VARIANTS
     ap = _Parser(prog='active-sfm-lines', description=__doc__)
     sub = ap.add_subparsers(dest='cmd', required=True, metavar='COMMAND')
     p = sub.add_parser('simulate', help="the paper's simulation (Sec. IV-A, Fig. 3)")
@@ -370,6 +437,11 @@ def build_parser():
     p = sub.add_parser('montecarlo', help='N seeded random lines, statistics table')
     _sim_args(p)
     p.add_argument('--runs', type=int, default=200, help='number of random lines (200)')
+    p.add_argument('--compare', action='store_true',
+                   help='run every law variant (or --variants) on the same seeded lines: '
+                        'failures, time to 0.01, final error, path length, effort')
+    p.add_argument('--variants', metavar='V1,V2',
+                   help=f'variants of --compare (default all: {",".join(VARIANTS)})')
     p.set_defaults(func=cmd_montecarlo, check=check_montecarlo)
     p = sub.add_parser('demo', help='closed loop over ROS 2 / DDS with the simulated base')
     p.add_argument('--lines', type=int, choices=(1, 2, 3), default=3, help='number of lines')
@@ -386,6 +458,8 @@ def build_parser():
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                    help='bag storage for --record (mcap)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
+    p.add_argument('--variant', choices=VARIANTS, default=None,
+                   help="the controller's law variant (default: config/controller.yaml's)")
     p.add_argument('--deterministic', action='store_true',
                    help='simulated time stepped by the loop: --duration s of simulated time, '
                         'the same numbers for the same seed (the real-time default is not '

@@ -23,8 +23,10 @@ from .core import metrics
 
 def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='normals',
              record=None, storage='mcap', overwrite=False, written=None,
-             deterministic=False):
+             deterministic=False, variant=None):
     """Run the loop, write the figures; return (summary dict, figure paths).
+
+    ``variant``: the controller's law variant (None: its parameter file's).
 
     ``measurements``: 'normals' (sim_base publishes them) or 'image' (sim_base renders
     images, the line_tracker node tracks them). ``record``: also write the run into a
@@ -36,6 +38,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     written = [] if written is None else written
     clock = 'sim' if deterministic else 'wall'
     sim = {'n_lines': int(n_lines), 'seed': int(seed)}
+    controller = None if variant is None else {'variant': str(variant)}
     bag = None
     if record:
         from .bags.record import demo_topics, record_demo
@@ -43,7 +46,8 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
         try:
             rec, counts = record_demo(record, duration, storage=storage, overwrite=overwrite,
                                       topics=demo_topics(measurements), sim=sim,
-                                      measurements=measurements, clock=clock)
+                                      measurements=measurements, clock=clock,
+                                      controller=controller)
         except BaseException:
             # interrupted just after the bag was renamed into place: it is written
             if _new(record, t_bag):
@@ -53,7 +57,8 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
         written.append(bag['path'])
     else:
         from .ros.loop import run_loop
-        rec = run_loop(duration, sim=sim, measurements=measurements, clock=clock)
+        rec = run_loop(duration, sim=sim, measurements=measurements, clock=clock,
+                       controller=controller)
     errs = rec.errors()
     if not errs:
         raise ValueError('no estimate matched the ground truth: did the nodes start?')
@@ -76,6 +81,7 @@ def run_demo(duration=10.0, n_lines=3, seed=0, output='out/demo', measurements='
     summary = {'lines': metrics.lines_summary(ids, final, conv), 'seed': int(seed),
                'n_lines': int(n_lines), 'duration': float(duration),
                'measurements': measurements, 'bag': bag, 'deterministic': bool(deterministic),
+               'variant': variant,
                'messages': {'ground_truth': len(rec.truth), 'estimates': len(rec.est),
                             'cmd_vel': len(rec.cmd), 'odom': len(rec.odom)},
                'max_speed': float(np.linalg.norm(cmd[:, 1:3], axis=1).max()) if len(cmd)

@@ -57,7 +57,8 @@ def gain_matrix(Om, alpha, h_min=H_MIN):
     H positive definite when nu^T h = 0 and Omega vanishes.
     """
     _, S, Vt = np.linalg.svd(Om, full_matrices=True)
-    c = np.concatenate([np.maximum(2.0 * np.sqrt(alpha) * S, h_min),
+    a = np.sqrt(alpha)[..., None] if np.ndim(alpha) else math.sqrt(alpha)
+    c = np.concatenate([np.maximum(2.0 * a * S, h_min),
                         np.ones(S.shape[:-1] + (1,))], axis=-1)
     return (np.swapaxes(Vt, -1, -2) * c[..., None, :]) @ Vt
 
@@ -124,7 +125,7 @@ def _field(k, alpha, h_min, h, nu, omega, H=None):
     A = (skew(omega) @ E)[rows[:, None], sel]                    # (N, 2, 2)
     b = -(np.swapaxes(hxE, -1, -2) @ np.asarray(nu)[..., None])[..., 0]
     c_h = (H @ h[..., None] - Sh @ np.asarray(omega)[..., None])[..., 0]  # f_m + H h
-    aOm = alpha * Om
+    aOm = (alpha[:, None, None] if np.ndim(alpha) else alpha) * Om
 
     def f(h_hat, chi_ab):
         x = chi_ab[..., None]
@@ -168,8 +169,16 @@ def _switch(chi_ab, k, h, hysteresis):
         chi_ab[swap] = dyn.reduce_chi(chi, best[swap])
 
 
-def _check_alpha(alpha):
-    """Return the observer gain alpha as a float; ValueError unless finite and > 0."""
+def _check_alpha(alpha, n=None):
+    """Return the observer gain alpha as a float; ValueError unless finite and > 0.
+
+    ``n``: a sequence of n gains (one per line) is also accepted and returned as an array.
+    """
+    if n is not None and np.ndim(alpha):
+        a = np.asarray(alpha, float).reshape(-1)
+        if a.shape != (n,) or not np.all(np.isfinite(a) & (a > 0)):
+            raise ValueError(f'alpha must be finite and > 0, a number or {n} of them')
+        return a
     alpha = float(alpha)
     if not (math.isfinite(alpha) and alpha > 0):
         raise ValueError(f'alpha must be finite and > 0, got {alpha}')
@@ -322,22 +331,14 @@ class LineObserver:
         if rows is not None:
             rows = np.asarray(rows, np.intp).reshape(-1)
         n = self.n_lines if rows is None else len(rows)
-        if alpha is None:
-            alpha = self.alpha
-        elif np.ndim(alpha) == 0:
-            alpha = _check_alpha(alpha)
-        else:                                    # one gain per line
-            alpha = [_check_alpha(a) for a in np.asarray(alpha, float).reshape(-1).tolist()]
-            if len(alpha) != n:
-                raise ValueError(f'expected {n} gains, got {len(alpha)}')
-            if len(set(alpha)) == 1:
-                alpha = alpha[0]
+        alpha = self.alpha if alpha is None else _check_alpha(alpha, n)
+        if np.ndim(alpha) and len(alpha) and np.all(alpha == alpha[0]):
+            alpha = float(alpha[0])
         if self._scalar:
             args = _scalar_inputs(h0, h1, twist0, twist1, dt, n)
             if args is not None:
-                return self._update_scalar(rows, alpha, *args)
-        if isinstance(alpha, list):              # numpy path: one update per distinct gain
-            return self._update_per_gain(h0, h1, twist0, twist1, dt, rows, alpha)
+                return self._update_scalar(
+                    rows, alpha.tolist() if np.ndim(alpha) else alpha, *args)
         h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
         h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
         if len(h0) != n or len(h1) != n:
@@ -358,23 +359,6 @@ class LineObserver:
             self.h_hat[rows], self.chi_ab[rows], self.k[rows] = hh, cc, k
             self.failed[rows] = failed
 
-    def _update_per_gain(self, h0, h1, twist0, twist1, dt, rows, alpha):
-        """:meth:`update` with one gain per line on the numpy path: a call per distinct gain."""
-        rows = np.arange(self.n_lines) if rows is None else rows
-        h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
-        h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
-        if len(h0) != len(rows) or len(h1) != len(rows):
-            raise ValueError(f'expected {len(rows)} normals, got {len(h0)} and {len(h1)}')
-        a = np.array(alpha)
-
-        def part(x, sel):
-            x = np.asarray(x, float)
-            return x[sel] if x.ndim == 2 else x
-        for g in sorted(set(alpha)):
-            sel = np.flatnonzero(a == g)
-            self.update(h0[sel], h1[sel], tuple(part(x, sel) for x in twist0),
-                        tuple(part(x, sel) for x in twist1), dt, rows=rows[sel], alpha=g)
-
     def _integrate(self, hh0, cc0, k, h0, h1, nu0, om0, nu1, om1, dt, alpha):
         """RK4 over one interval on numpy for lines in state (hh0, cc0, k); see :meth:`update`.
 
@@ -383,7 +367,8 @@ class LineObserver:
         # keep the sign of h continuous across the interval (h and -h are the same plane)
         h1 = np.where(np.sum(h0 * h1, -1, keepdims=True) < 0, -h1, h1)
         n_sub = kernels.n_substeps(
-            dt, self.max_substep, alpha, max(np.abs(nu0).max(), np.abs(nu1).max()),
+            dt, self.max_substep, float(np.max(alpha)),
+            max(np.abs(nu0).max(), np.abs(nu1).max()),
             max(np.abs(om0).max(), np.abs(om1).max()),
             float(np.max(_chi_norm(cc0, h1, k), initial=0.0)))
         tau = dt / n_sub
