@@ -104,8 +104,12 @@ def test_interpolation_beats_holding():
     err_knots = line_error(d, l, h, out_k['d'], out_k['l'], out_k['h'])[0]
     print(f'interpolated {err_interp:.2g}, with odometry knots {err_knots:.2g}, '
           f'held {err_held:.2g}')
-    assert err_interp < err_held / 5, (err_interp, err_held)
-    assert err_knots < err_interp / 1.5, (err_knots, err_interp)
+    # measured: interpolated 0.00025, knots 0.00088, held 0.075. Before the intervals
+    # integrated with a held twist were redone (issue 11) the first two were 0.0094 and
+    # 0.0041: the held twist, not the interpolation between samples, was the larger error.
+    assert err_interp < err_held / 50, (err_interp, err_held)
+    assert err_knots < err_held / 50, (err_knots, err_held)
+    assert err_interp < 1e-3 and err_knots < 2e-3, (err_interp, err_knots)
 
 
 def test_new_id_drop_timeout_and_gap_reset():
@@ -162,7 +166,8 @@ def test_rejects_bad_input_without_changing_state():
 
 
 def test_gain_schedule_follows_excitation():
-    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5, max_substep=0.005)
+    e = Estimator(alpha=100.0, alpha_final=5.0, alpha_info=0.5, max_substep=0.005,
+                  gain_schedule='exponential', gain_bucket=np.inf)
     assert e.gain(0.0) == pytest.approx(100.0)
     assert e.gain(0.5) == pytest.approx(5 + 95 / np.e)
     assert Estimator(alpha=100.0, alpha_final=0.0).gain(50.0) == 100.0
@@ -173,6 +178,29 @@ def test_gain_schedule_follows_excitation():
     assert np.all(r['gain'] < 100.0) and np.all(r['gain'] > 5.0)
     with pytest.raises(ValueError):
         e.set_params(alpha_info=0.0)
+
+
+def test_information_schedule_is_the_least_squares_gain():
+    """alpha(I) = max(alpha_final, 1 / (1 / alpha + I / alpha_kappa)); per-line gains."""
+    e = Estimator(alpha=1e5, alpha_final=5.0, alpha_kappa=10.0, max_substep=0.005)
+    assert e.gain_schedule == 'information'
+    assert e.gain(0.0) == pytest.approx(1e5)
+    assert e.gain(1e-4) == pytest.approx(1.0 / (1e-5 + 1e-5))      # halved at kappa / alpha
+    assert e.gain(1.0) == pytest.approx(10.0 / (1.0 + 1e-4))       # ~ kappa / I once informed
+    assert e.gain(100.0) == 5.0                                    # the floor
+    assert Estimator(alpha=1e5, alpha_final=0.0).gain(1.0) == 1e5  # constant
+    w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0)
+    r = _feed(e, w, 2.0)
+    assert np.all(e.info > 0)
+    # each line is integrated at (about) its own gain: within the bucket factor 1.5
+    own = np.array([e.gain(i) for i in e.info[[e.ids.tolist().index(i) for i in r['ids']]]])
+    assert np.all(r['gain'] >= own * (1 - 1e-12)) and np.all(r['gain'] <= 1.5 * own)
+    for bad in ({'gain_schedule': 'linear'}, {'alpha_kappa': 0.0}, {'alpha_kappa': np.inf}):
+        with pytest.raises(ValueError):
+            e.set_params(**bad)
+    assert e.gain_schedule == 'information' and e.alpha_kappa == 10.0
+    e.set_params(gain_schedule='exponential')
+    assert e.gain(0.3) == pytest.approx(5 + (1e5 - 5) / np.e)
 
 
 def test_convergence_monitor():
@@ -246,3 +274,49 @@ def test_lines_measured_apart_are_integrated_in_place(monkeypatch):
                         'gain'):
                 assert np.array_equal(r[key][j], ra[key][0]), (i, key)
     assert made == [] and apart > 20 and both.resets == 0
+
+
+def _held_first_and_covered_first(est_a, est_b, run):
+    """Feed est_a in log order and est_b with each normals message after its odometry.
+
+    est_a sees normals past the newest odometry (held twist); est_b gets each normals
+    message after the odometry sample that covers it.
+    """
+    pending = []
+    for kind, i in run.events:
+        if kind == 'odom':
+            args = (run.odom_t[i], run.odom_v[i], run.odom_w[i])
+            est_a.add_odom(*args)
+            est_b.add_odom(*args)
+            while pending and pending[0][0] <= run.odom_t[i]:
+                est_b.add_normals(*pending.pop(0))
+        else:
+            est_a.add_normals(*run.normals[i])
+            if run.normals[i][0] <= est_b.twists.t[-1]:
+                est_b.add_normals(*run.normals[i])
+            else:
+                pending.append(run.normals[i])
+    assert not pending
+
+
+def test_intervals_integrated_with_a_held_twist_are_redone_when_covered(monkeypatch):
+    """An interval integrated with a held twist is redone once the odometry covers it.
+
+    A normals message past the newest odometry is integrated with the held twist for its
+    estimate, then again from its start once the odometry covering it arrives: the state is
+    that of an estimator that got the covering odometry first (to round-off).
+    """
+    from active_sfm_lines.sim.passive import passive_run
+    run = passive_run('rotation', duration=3.0, seed=0)     # 30 Hz normals, 50 Hz odometry
+    a, b = Estimator(run.extrinsic), Estimator(run.extrinsic)
+    _held_first_and_covered_first(a, b, run)
+    assert a.redone > 100 and b.redone == 0
+    assert np.array_equal(a.ids, b.ids)
+    assert np.allclose(a.obs.chi(), b.obs.chi(), rtol=1e-9, atol=1e-12)
+    assert np.allclose(a.obs.h_hat, b.obs.h_hat, rtol=0, atol=1e-12)
+    # without the redo the held twist's error stays in the state: it matters
+    monkeypatch.setattr(Estimator, '_redo', lambda self, t: None)
+    c, d = Estimator(run.extrinsic), Estimator(run.extrinsic)
+    _held_first_and_covered_first(c, d, run)
+    assert np.max(np.abs(c.obs.chi() - d.obs.chi())) > 1e3 * np.max(
+        np.abs(a.obs.chi() - b.obs.chi()))

@@ -17,7 +17,17 @@ constant over an interval.
 Option ``odom_knots`` (core only, off in the node for latency): every odometry sample inside
 [t0, t1] becomes a knot, with h nlerp-ed to it, and the interval is integrated piecewise, so
 the twist is piecewise linear through all the samples instead of linear between the ends
-(about 2x more accurate on a quickly changing motion, about 3x the cost).
+(about 3x the cost; with the held intervals redone, below, it is not more accurate: in
+test_estimator.py's quickly changing motion 0.00088 against 0.00025 for the ends only).
+
+Held twists: a normals message whose stamp is past the newest odometry sample is integrated
+at once with the held twist (its estimate is published without waiting), and the interval
+is integrated again from its start when the odometry covering it arrives
+(:meth:`Estimator.add_odom`), as :class:`line_filter.LineFilter` does. The held twist's
+error (its derivative times the hold, about 3e-3 rad/s at 50 Hz odometry in the rotation in
+place of the passive bags) is read by eq. (obs_z) as parallax; where a line is weakly
+excited the chi that explains it is large (the rate error over sigma_1). Redone, the
+rotation in place's lines end at 1e-4 to 8e-3 instead of 2e-3 to 5e-2.
 
 Intervals are never integrated across a hole: if t1 - t0 exceeds ``max_gap`` or the odometry
 does not cover [t0, t1] (a hole in the buffer longer than ``max_gap``), the interval is reset:
@@ -46,6 +56,9 @@ def initial_chi(h, initial_depth):
     c = ref - h * np.sum(ref * h, -1, keepdims=True)
     return c / np.linalg.norm(c, axis=-1, keepdims=True) / float(initial_depth)
 
+
+#: The gain schedules of :meth:`Estimator.set_params`.
+GAIN_SCHEDULES = ('information', 'exponential')
 
 #: Odometry beyond these bounds (m/s, rad/s per component) is rejected as implausible: an
 #: absurd but finite twist would make the observer's integration arbitrarily stiff.
@@ -189,10 +202,11 @@ class ConvergenceMonitor:
 class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
-    def __init__(self, extrinsic=None, alpha=300.0, max_substep=0.034, hysteresis=0.1,
+    def __init__(self, extrinsic=None, alpha=3e5, max_substep=0.034, hysteresis=0.1,
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
-                 alpha_final=5.0, alpha_info=0.3, gain_bucket=np.inf, odom_knots=False):
+                 alpha_final=5.0, alpha_info=0.3, gain_schedule='information',
+                 alpha_kappa=10.0, gain_bucket=1.5, odom_knots=False):
         """Create an empty estimator; see the module docstring for the parameters.
 
         The defaults are the estimator node's tuned ones: :mod:`active_sfm_lines.params`
@@ -205,32 +219,58 @@ class Estimator:
             raise ValueError(f'gain_bucket must be > 1, got {gain_bucket}')
         self.gain_bucket = float(gain_bucket)
         self.odom_knots = bool(odom_knots)
-        self.alpha_final = self.alpha_info = None
+        self.alpha_final = self.alpha_info = self.alpha_kappa = self.gain_schedule = None
         self.twists = TwistBuffer(self.extrinsic, buffer_duration, odom_smoothing)
         self.monitor = ConvergenceMonitor(convergence_rate)
         self.set_params(initial_depth=initial_depth, id_timeout=id_timeout, max_gap=max_gap,
-                        odom_hold=odom_hold, alpha_final=alpha_final, alpha_info=alpha_info)
+                        odom_hold=odom_hold, alpha_final=alpha_final, alpha_info=alpha_info,
+                        gain_schedule=gain_schedule, alpha_kappa=alpha_kappa)
         self.ids = np.zeros(0, np.int64)       # id of each observer row
         self.h_last = np.zeros((0, 3))         # last measured h per row
         self.t_last = np.zeros(0)              # stamp of h_last per row
         self.info = np.zeros(0)                # excitation received per row, int sigma_1^2 dt
         self.t_normals = None                  # stamp of the newest normals message
         self.resets = 0                        # intervals reset (gaps, missing odometry)
+        # per id: an interval integrated with a held twist, to redo when odometry covers it:
+        # (t0, t1, h0, h1, alpha, observer state before, info before)
+        self._pend = {}
+        self.redone = 0                        # intervals re-integrated that way
 
     def set_params(self, alpha=None, initial_depth=None, id_timeout=None, max_gap=None,
-                   odom_hold=None, alpha_final=None, alpha_info=None):
+                   odom_hold=None, alpha_final=None, alpha_info=None, gain_schedule=None,
+                   alpha_kappa=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
 
-        Gain schedule: with ``alpha_final`` > 0 the gain of a line decays from ``alpha`` to
-        ``alpha_final`` as exp(-I / alpha_info), I = int sigma_1^2 dt the excitation the line
-        has received (sigma_1^2 = (nu^T h)^2, the smaller eigenvalue of Omega Omega^T): a fast
-        transient, then a long averaging of the odometry noise, and a line that is poorly
-        excited keeps its high gain longer. ``alpha_final`` = 0: constant alpha.
+        Gain schedule of a line, from I = int sigma_1^2 dt, the excitation it has received
+        (sigma_1^2 = (nu^T h)^2, the smaller eigenvalue of Omega Omega^T, eq. omega; the
+        larger one is sigma_1^2 / h_k^2, so I measures the line's accumulated information
+        int Omega Omega^T dt up to that fixed shape):
+
+        * ``gain_schedule`` 'information' (default): alpha(I) = max(alpha_final,
+          1 / (1 / alpha + I / alpha_kappa)). The recursive-least-squares gain: the
+          linearised error of eq. (obs_z) decays at the rate alpha sigma_1^2, so while a
+          line is poorly informed (I < alpha_kappa / alpha) its gain stays near ``alpha``,
+          and once informed it falls like alpha_kappa / I. Its error then decays like
+          (I_0 / I)^alpha_kappa (not exponentially, but never stalled: a gain that decays
+          with time or by a fixed amount of excitation can reach its floor before a weakly
+          excited line has converged), and the noise is averaged over all the information
+          received, as least squares does (alpha_kappa = 1 is least squares itself; a
+          larger value trades some noise for the nonlinear transient of eq. chidyn).
+        * 'exponential': alpha(I) = alpha_final + (alpha - alpha_final) exp(-I / alpha_info).
+
+        ``alpha_final`` = 0: constant alpha (either schedule).
         """
         if alpha_final is not None and not (np.isfinite(alpha_final) and alpha_final >= 0):
             raise ValueError(f'alpha_final must be finite and >= 0, got {alpha_final}')
         if alpha_info is not None and not (np.isfinite(alpha_info) and alpha_info > 0):
             raise ValueError(f'alpha_info must be finite and > 0, got {alpha_info}')
+        if alpha_kappa is not None and not (np.isfinite(alpha_kappa) and alpha_kappa > 0):
+            raise ValueError(f'alpha_kappa must be finite and > 0, got {alpha_kappa}')
+        if gain_schedule is not None and gain_schedule not in GAIN_SCHEDULES:
+            raise ValueError(f"gain_schedule must be one of {', '.join(GAIN_SCHEDULES)}, "
+                             f'got {gain_schedule!r}')
+        if gain_schedule is not None:
+            self.gain_schedule = str(gain_schedule)
         checks = {'initial_depth': initial_depth, 'id_timeout': id_timeout, 'max_gap': max_gap}
         for name, v in checks.items():
             if v is not None and not (np.isfinite(v) and v > 0):
@@ -241,7 +281,7 @@ class Estimator:
             self.obs.set_gains(alpha)
             self.alpha0 = self.obs.alpha
         for name, v in dict(checks, odom_hold=odom_hold, alpha_final=alpha_final,
-                            alpha_info=alpha_info).items():
+                            alpha_info=alpha_info, alpha_kappa=alpha_kappa).items():
             if v is not None:
                 setattr(self, name, float(v))
 
@@ -254,18 +294,75 @@ class Estimator:
         """Observer gain for a line that received excitation ``info`` (see set_params)."""
         if not self.alpha_final:
             return self.alpha0
+        info = max(info, 0.0)
+        if self.gain_schedule == 'information':
+            return max(self.alpha_final, 1.0 / (1.0 / self.alpha0 + info / self.alpha_kappa))
         return float(self.alpha_final + (self.alpha0 - self.alpha_final) * math.exp(
-            -max(info, 0.0) / self.alpha_info))
+            -info / self.alpha_info))
 
     def add_odom(self, t, v_base, w_base):
-        """Buffer an odometry twist given in base_link; ValueError if rejected."""
+        """Buffer an odometry twist given in base_link; ValueError if rejected.
+
+        Intervals last integrated with a held twist (their normals stamp lay past the
+        newest odometry) and now covered are integrated again from their start with the
+        interpolated twist (:meth:`_redo`).
+        """
         self.twists.add(t, v_base, w_base)
+        if self._pend:
+            self._redo(float(t))
+
+    def _redo(self, t_odom):
+        """Re-integrate the pending held intervals ending at or before t_odom.
+
+        A twist held past the newest sample is off by its derivative times the hold (at
+        50 Hz odometry and 0.3 rad/s^2, about 3e-3 rad/s, a hundred times the
+        interpolation error); the observer reads that error as parallax, and where the
+        excitation sigma_1 is small the chi it implies, the rate error over sigma_1, is
+        large. The estimate published with the message keeps the held twist (no added
+        latency); the state the next interval starts from is the interpolated one, as in
+        :class:`line_filter.LineFilter`.
+        """
+        row_of = {int(i): r for r, i in enumerate(self.ids.tolist())}
+        groups = {}
+        for i, p in list(self._pend.items()):
+            if p[1] > t_odom:
+                continue
+            del self._pend[i]
+            r = row_of.get(i)
+            if r is None or self.t_last[r] != p[1]:
+                continue                       # dropped, or measured again since
+            groups.setdefault((p[0], p[1]), []).append((r, p))
+        for (t0, t1), items in groups.items():
+            rows = np.array([r for r, _ in items], np.int64)
+            alpha = np.array([p[4] for _, p in items])
+            for r, p in items:
+                self.obs.restore([r], p[5])
+            h0_keep = self.h_last[rows].copy()
+            self.h_last[rows] = np.array([p[2] for _, p in items])
+            try:
+                ok = self._update_rows(rows, np.array([p[3] for _, p in items]), t0, t1,
+                                       alpha)
+            except ValueError:
+                ok = False
+            self.h_last[rows] = h0_keep
+            if not ok:                         # cannot happen once covered; keep the held
+                continue                       # pragma: no cover
+            # the excitation of the interval, with the interpolated twist at t1
+            try:
+                nu, _ = self.twists.at_floats(t1, self.odom_hold)
+            except ValueError:                 # pragma: no cover - covered above
+                continue
+            s2 = self.obs.estimates(rows, nu).sigma2[:, 0]
+            self.info[rows] = np.array([p[6] for _, p in items]) + s2 * (t1 - t0)
+            self.redone += len(rows)
 
     def _update_rows(self, rows, h1, t0, t1, alpha):
         """Integrate the rows (index array) of the bank from t0 to t1; False if reset."""
         if np.any(rows[1:] < rows[:-1]):    # bank order: all rows are then the whole bank
             order = np.argsort(rows)
             rows, h1 = rows[order], h1[order]
+            if np.ndim(alpha):
+                alpha = np.asarray(alpha)[order]
         if t1 - t0 > self.max_gap or self.twists.max_hole(t0, t1) > self.max_gap:
             return False
         try:
@@ -332,20 +429,33 @@ class Estimator:
         # integrate the known lines, grouped by the stamp of their previous measurement and
         # their start (same gain)
         r0 = np.maximum(rows, 0)
-        # lines whose gains are within a factor gain_bucket of each other share one update,
-        # with the largest of their gains (default: all lines of a message together, at the
-        # gain of the least excited one -- one observer update per message)
+        # the lines of one previous stamp share one observer update, each at the largest
+        # gain of the lines within a factor gain_bucket of its own (inf: all at the gain of
+        # the least excited one; the default 1.5 keeps each line near its own gain, which
+        # the information schedule needs: a well-informed line given the gain of a poorly
+        # informed one is not averaged)
         gains = np.array([self.gain(i) for i in self.info.tolist()])
         bucket = (np.zeros(len(gains)) if not np.isfinite(self.gain_bucket)
                   else np.floor(np.log(gains) / np.log(self.gain_bucket)))
-        for t0, b in {(self.t_last[r], bucket[r]) for r in rows[known].tolist()}:
-            sel = np.flatnonzero(known & (self.t_last[r0] == t0) & (bucket[r0] == b))
+        held = self.twists._t and t > self.twists._t[-1]
+        for i in ids.tolist():
+            self._pend.pop(int(i), None)
+        for t0 in {self.t_last[r] for r in rows[known].tolist()}:
+            sel = np.flatnonzero(known & (self.t_last[r0] == t0))
+            # one update for the group, each line at the largest gain of its bucket
+            bs = bucket[rows[sel]]
+            g = np.array([gains[rows[sel]][bs == b].max() for b in bs.tolist()])
+            snaps = [self.obs.snapshot([r]) for r in rows[sel].tolist()] if held else ()
             try:
-                ok = self._update_rows(rows[sel], h[sel], t0, t, gains[rows[sel]].max())
+                ok = self._update_rows(rows[sel], h[sel], t0, t, g)
             except ValueError:
                 ok = False
+            if held and ok:             # integrated with a held twist: redo when covered
+                for j, r, sn, gj in zip(sel.tolist(), rows[sel].tolist(), snaps, g.tolist()):
+                    self._pend[int(ids[j])] = (t0, t, self.h_last[r].copy(), h[j].copy(),
+                                               gj, sn, float(self.info[r]))
             reset[sel] = not ok
-            gains_used[sel] = gains[rows[sel]].max()
+            gains_used[sel] = g
             self.resets += int(not ok)
         dt_known = t - self.t_last[rows[known]]
         if np.any(known):
@@ -383,6 +493,7 @@ class Estimator:
         self.twists = TwistBuffer(self.extrinsic, self.twists.duration, self.twists.smoothing)
         self.monitor.tracks.clear()
         self.t_normals = None
+        self._pend.clear()
 
     def _keep(self, keep):
         self.obs.drop(np.flatnonzero(~keep))

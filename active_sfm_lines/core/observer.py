@@ -292,6 +292,20 @@ class LineObserver:
         self._memo = [m for m, kept in zip(self._memo, keep.tolist()) if kept]
         self._resized()
 
+    def snapshot(self, rows):
+        """Copy of the state of the rows (index list), for :meth:`restore`."""
+        rows = list(rows)
+        return (self.h_hat[rows].copy(), self.chi_ab[rows].copy(), self.k[rows].copy(),
+                self.failed[rows].copy(), [self._memo[r] for r in rows])
+
+    def restore(self, rows, snap):
+        """Put back the state of the rows saved by :meth:`snapshot` (the same rows)."""
+        rows = list(rows)
+        h, c, k, f, memo = snap
+        self.h_hat[rows], self.chi_ab[rows], self.k[rows], self.failed[rows] = h, c, k, f
+        for r, m in zip(rows, memo):
+            self._memo[r] = m
+
     def rhs(self, h, nu, omega, H=None):
         """Return the observer vector field f(h_hat, chi_ab) of the bank for fixed inputs.
 
@@ -307,7 +321,7 @@ class LineObserver:
         :func:`dynamics.paper_twist`) at the ends, each (3,) or (N, 3). ``rows``: the distinct
         row numbers of the N lines to propagate, in the order of h0 and h1 (default: the
         whole bank, N = :attr:`n_lines`); the others are left as they are. ``alpha``: the gain
-        of this interval (default: the bank's), or one gain per line (N,) (numpy path).
+        of this interval (default: the bank's), or one gain per line (N,).
 
         A bank that uses the scalar kernels (:mod:`.kernels`, the same scheme on Python
         floats) sends anything they do not accept, bad input included, to this numpy path,
@@ -318,10 +332,13 @@ class LineObserver:
             rows = np.asarray(rows, np.intp).reshape(-1)
         n = self.n_lines if rows is None else len(rows)
         alpha = self.alpha if alpha is None else _check_alpha(alpha, n)
-        if self._scalar and not np.ndim(alpha):
+        if np.ndim(alpha) and len(alpha) and np.all(alpha == alpha[0]):
+            alpha = float(alpha[0])
+        if self._scalar:
             args = _scalar_inputs(h0, h1, twist0, twist1, dt, n)
             if args is not None:
-                return self._update_scalar(rows, alpha, *args)
+                return self._update_scalar(
+                    rows, alpha.tolist() if np.ndim(alpha) else alpha, *args)
         h0 = check_unit('h0', h0, tol=1e-6).reshape(-1, 3)
         h1 = check_unit('h1', h1, tol=1e-6).reshape(-1, 3)
         if len(h0) != n or len(h1) != n:
