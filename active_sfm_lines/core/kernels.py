@@ -404,18 +404,9 @@ def pinv_sym3(m00, m01, m02, m11, m12, m22, rcond, atol):
     Eigenvalues in closed form (trigonometric); directions of eigenvalues under the cutoff
     are removed before inverting the rest.
     """
-    p1 = m01 * m01 + m02 * m02 + m12 * m12
-    q = (m00 + m11 + m22) / 3.0
-    a0, a1, a2 = m00 - q, m11 - q, m22 - q
-    p = math.sqrt((a0 * a0 + a1 * a1 + a2 * a2 + 2.0 * p1) / 6.0)
-    if p <= 1e-15 * abs(q):                       # a multiple of I
-        return (1.0 / q, 0.0, 0.0, 1.0 / q, 0.0, 1.0 / q) if q > atol else (0.0,) * 6
-    det = (a0 * (a1 * a2 - m12 * m12) - m01 * (m01 * a2 - m12 * m02)
-           + m02 * (m01 * m12 - a1 * m02)) / (p * p * p)
-    phi = math.acos(min(1.0, max(-1.0, 0.5 * det))) / 3.0
-    e1 = q + 2.0 * p * math.cos(phi)
-    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
-    e2 = 3.0 * q - e1 - e3
+    e1, e2, e3, scalar = _eigvals_sym3(m00, m01, m02, m11, m12, m22)
+    if scalar:                                    # a multiple of I
+        return (1.0 / e1, 0.0, 0.0, 1.0 / e1, 0.0, 1.0 / e1) if e1 > atol else (0.0,) * 6
     cut = max(rcond * abs(e1), atol)
     if e3 > cut:
         return _inv3(m00, m01, m02, m11, m12, m22)
@@ -448,21 +439,32 @@ def _top_eig2(m00, m01, m11):
 def _top_eig3(m00, m01, m02, m11, m12, m22):
     """Top eigenvalue, gap to the next and unit eigenvector of a symmetric 3x3 matrix.
 
-    Trigonometric eigenvalues as :func:`pinv_sym3`; the eigenvector by :func:`_eigvec`.
+    Eigenvalues by :func:`_eigvals_sym3`; the eigenvector by :func:`_eigvec`.
+    """
+    e1, e2, _, scalar = _eigvals_sym3(m00, m01, m02, m11, m12, m22)
+    if scalar:
+        return e1, 0.0, (1.0, 0.0, 0.0)
+    return e1, e1 - e2, _eigvec(m00, m01, m02, m11, m12, m22, e1)
+
+
+def _eigvals_sym3(m00, m01, m02, m11, m12, m22):
+    """Eigenvalues e1 >= e2 >= e3 of a symmetric 3x3 matrix, and whether it is a multiple of I.
+
+    The trigonometric (Smith) method: no iteration, no allocation. For a multiple of I
+    (spread p at round-off of the mean q) the three are q and the flag is True.
     """
     p1 = m01 * m01 + m02 * m02 + m12 * m12
     q = (m00 + m11 + m22) / 3.0
     a0, a1, a2 = m00 - q, m11 - q, m22 - q
     p = math.sqrt((a0 * a0 + a1 * a1 + a2 * a2 + 2.0 * p1) / 6.0)
     if p <= 1e-15 * abs(q) or p == 0.0:
-        return q, 0.0, (1.0, 0.0, 0.0)
+        return q, q, q, True
     det = (a0 * (a1 * a2 - m12 * m12) - m01 * (m01 * a2 - m12 * m02)
            + m02 * (m01 * m12 - a1 * m02)) / (p * p * p)
     phi = math.acos(min(1.0, max(-1.0, 0.5 * det))) / 3.0
     e1 = q + 2.0 * p * math.cos(phi)
     e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
-    e2 = 3.0 * q - e1 - e3
-    return e1, e1 - e2, _eigvec(m00, m01, m02, m11, m12, m22, e1)
+    return e1, 3.0 * q - e1 - e3, e3, False
 
 
 def info_objective(info, power, floor):
