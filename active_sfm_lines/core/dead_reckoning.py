@@ -52,7 +52,7 @@ import numpy as np
 
 from . import floats
 from .extrinsic import Extrinsic
-from .geometry import check_finite, check_vec3, skew
+from .geometry import check_odometry, skew
 
 _I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
@@ -166,19 +166,9 @@ class DeadReckoner:
     def add(self, t, v_base, w_base):
         """Add an odometry twist of base_link at stamp t; ValueError if not newer or non-finite.
 
-        The estimator validates odometry the same way (:meth:`estimator.TwistBuffer.add`).
+        The estimator validates odometry the same way (:func:`geometry.check_odometry`).
         """
-        try:
-            t = float(t)
-            v = [float(x) for x in v_base]
-            w = [float(x) for x in w_base]
-            ok = len(v) == len(w) == 3 and math.isfinite(t + sum(map(abs, v + w)))
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:           # the numpy checks name the problem
-            t = float(check_finite('odometry stamp', t))
-            v = check_vec3('odometry linear velocity', v_base).reshape(3).tolist()
-            w = check_vec3('odometry angular velocity', w_base).reshape(3).tolist()
+        t, v, w = check_odometry(t, v_base, w_base)
         ts = self._t
         if ts and t <= ts[-1]:
             raise ValueError(f'odometry stamp {t:.6f} not after the previous one '

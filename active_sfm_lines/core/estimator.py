@@ -45,7 +45,7 @@ import numpy as np
 
 from . import floats
 from .extrinsic import Extrinsic
-from .geometry import check_finite
+from .geometry import check_finite, check_odometry
 from .observer import LineObserver
 
 
@@ -93,17 +93,7 @@ class TwistBuffer:
 
     def add(self, t, v_base, w_base):
         """Add an odometry twist (base_link) at stamp t; ValueError if not newer or non-finite."""
-        try:
-            t = float(t)
-            v = [float(x) for x in v_base]
-            w = [float(x) for x in w_base]
-            ok = len(v) == len(w) == 3 and math.isfinite(t + sum(map(abs, v + w)))
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:           # the numpy checks name the problem
-            t = float(check_finite('odometry stamp', t))
-            v = check_finite('odometry linear velocity', v_base).reshape(3).tolist()
-            w = check_finite('odometry angular velocity', w_base).reshape(3).tolist()
+        t, v, w = check_odometry(t, v_base, w_base)
         if max(map(abs, v)) > MAX_SPEED or max(map(abs, w)) > MAX_RATE:
             raise ValueError(f'implausible odometry twist (|v| > {MAX_SPEED:g} m/s or '
                              f'|w| > {MAX_RATE:g} rad/s)')

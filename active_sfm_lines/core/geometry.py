@@ -12,6 +12,8 @@ All functions accept arrays with arbitrary leading (batch) dimensions; the last 
 3-vector. Invalid input raises ``ValueError`` naming the problem; nothing returns NaN.
 """
 
+import math
+
 import numpy as np
 
 #: Lines closer than this to the optical centre (metres) are rejected: h is undefined there.
@@ -34,6 +36,26 @@ def check_vec3(name, x):
     if a.ndim == 0 or a.shape[-1] != 3:
         raise ValueError(f'{name} must have a last axis of length 3, got shape {a.shape}')
     return a
+
+
+def check_odometry(t, v_base, w_base):
+    """Return an odometry sample as floats ``(t, [vx, vy, vz], [wx, wy, wz])``; ValueError if bad.
+
+    Plain floats first (the per-message fast path); only bad input takes the numpy checks,
+    whose messages name the problem.
+    """
+    try:
+        t = float(t)
+        v = [float(x) for x in v_base]
+        w = [float(x) for x in w_base]
+        ok = len(v) == len(w) == 3 and math.isfinite(t + sum(map(abs, v + w)))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        t = float(check_finite('odometry stamp', t))
+        v = check_vec3('odometry linear velocity', v_base).reshape(3).tolist()
+        w = check_vec3('odometry angular velocity', w_base).reshape(3).tolist()
+    return t, v, w
 
 
 def check_unit(name, x, tol=UNIT_TOL):
