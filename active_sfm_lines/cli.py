@@ -92,6 +92,13 @@ def _sim_args(p):
                         f'value with the excitation (0 = constant alpha, {d.alpha_final:g})')
     p.add_argument('--alpha-info', type=float, default=d.alpha_info,
                    help=f'excitation over which alpha decays by 1/e ({d.alpha_info:g})')
+    p.add_argument('--gain-schedule', choices=('exponential', 'information'),
+                   default=d.gain_schedule,
+                   help="with --alpha-final: 'exponential' (alpha_info; one gain per run) or "
+                        "'information' (the estimator node's: 1 / (1 / alpha + I / "
+                        f'alpha_kappa), one gain per line; default {d.gain_schedule})')
+    p.add_argument('--alpha-kappa', type=float, default=d.alpha_kappa,
+                   help=f"'information' schedule: gain ~ alpha_kappa / I ({d.alpha_kappa:g})")
     p.add_argument('--json', metavar='PATH', help='write a JSON summary here')
 
 
@@ -116,6 +123,7 @@ def _check_sim(a, runs=1, copies=1):
     est = schema.ranges(schema.ESTIMATOR_CORE)
     g.number('--alpha-final', a.alpha_final, *est['alpha_final'])
     g.number('--alpha-info', a.alpha_info, *est['alpha_info'])
+    g.number('--alpha-kappa', a.alpha_kappa, *est['alpha_kappa'])
     g.integer('--runs', runs, 1, sys.maxsize)
     steps = int(round(a.duration / a.dt)) + 1
     g.check_memory(copies * sim_memory(steps, runs, a.lines), f'{a.cmd} of {runs} run(s) x '
@@ -142,7 +150,8 @@ def _config(a):
     return SimConfig(duration=a.duration, dt=a.dt, alpha=a.alpha, k1=a.k1, k2=a.k2,
                      sigma_des=tuple(a.sigma_des), variant=a.variant, nu_max=a.nu_max,
                      nu0=a.nu0, base=a.base, noise_h=a.noise_h, noise_twist=a.noise_twist,
-                     estimator=a.estimator, alpha_final=a.alpha_final, alpha_info=a.alpha_info)
+                     estimator=a.estimator, alpha_final=a.alpha_final, alpha_info=a.alpha_info,
+                     gain_schedule=a.gain_schedule, alpha_kappa=a.alpha_kappa)
 
 
 def _run(cfg, a, runs=1):
@@ -239,7 +248,8 @@ def _compare(a, cfg):
     _write_json(a, {'base': a.base, 'lines_per_run': a.lines, 'runs': a.runs,
                     'seed': a.seed, 'noise_h': a.noise_h, 'noise_twist': a.noise_twist,
                     'estimator': a.estimator, 'alpha': a.alpha,
-                    'alpha_final': a.alpha_final, 'nu_max': a.nu_max, 'nu0': a.nu0,
+                    'alpha_final': a.alpha_final, 'gain_schedule': a.gain_schedule,
+                    'alpha_kappa': a.alpha_kappa, 'nu_max': a.nu_max, 'nu0': a.nu0,
                     'variants': dict(rows)})
     return 0
 

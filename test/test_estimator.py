@@ -320,3 +320,24 @@ def test_intervals_integrated_with_a_held_twist_are_redone_when_covered(monkeypa
     _held_first_and_covered_first(c, d, run)
     assert np.max(np.abs(c.obs.chi() - d.obs.chi())) > 1e3 * np.max(
         np.abs(a.obs.chi() - b.obs.chi()))
+
+
+def test_one_gain_formula_for_node_and_simulation():
+    """estimator.gain_schedule on arrays (the simulation) equals the node's Estimator.gain."""
+    from active_sfm_lines.core.estimator import gain_schedule
+    from active_sfm_lines.core.simulation import _ObserverRuns, SimConfig
+    info = np.array([[0.0, 1e-5, 3e-4], [0.02, 1.0, 50.0]])
+    for sched in ('information', 'exponential'):
+        e = Estimator(alpha=3e5, alpha_final=5.0, alpha_info=0.3, alpha_kappa=10.0,
+                      gain_schedule=sched)
+        want = np.vectorize(e.gain)(info)
+        got = gain_schedule(info, 3e5, 5.0, sched, 0.3, 10.0)
+        assert np.allclose(got, want, rtol=1e-12), (sched, got, want)
+        runs = _ObserverRuns(SimConfig(alpha=3e5, alpha_final=5.0, gain_schedule=sched), 2, 3)
+        runs.excitation = info.copy()
+        a = runs._alpha()
+        # per line for the node's schedule; per run (its least excited line) for the old one
+        expect = want.reshape(-1) if sched == 'information' else np.repeat(want.max(-1), 3)
+        assert np.allclose(a, expect, rtol=1e-12)
+    with pytest.raises(ValueError, match='gain_schedule'):
+        _ObserverRuns(SimConfig(alpha_final=5.0, gain_schedule='linear'), 1, 1)

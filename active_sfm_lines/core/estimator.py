@@ -60,6 +60,30 @@ def initial_chi(h, initial_depth):
 #: The gain schedules of :meth:`Estimator.set_params`.
 GAIN_SCHEDULES = ('information', 'exponential')
 
+
+def gain_schedule(info, alpha, alpha_final, schedule, alpha_info, alpha_kappa):
+    """Return the observer gain for excitation ``info`` = int sigma_1^2 dt (float or array).
+
+    The one formula of the node's schedule (:meth:`Estimator.set_params` explains it),
+    also used by the simulation: ``alpha_final`` 0 means the constant ``alpha``;
+    'information': max(alpha_final, 1 / (1 / alpha + I / alpha_kappa)); 'exponential':
+    alpha_final + (alpha - alpha_final) exp(-I / alpha_info).
+    """
+    if isinstance(info, np.ndarray):
+        info = np.maximum(info, 0.0)
+        if not alpha_final:
+            return np.full(info.shape, float(alpha))
+        if schedule == 'information':
+            return np.maximum(alpha_final, 1.0 / (1.0 / alpha + info / alpha_kappa))
+        return alpha_final + (alpha - alpha_final) * np.exp(-info / alpha_info)
+    if not alpha_final:          # floats: the per-message path, no numpy scalars
+        return alpha
+    info = max(info, 0.0)
+    if schedule == 'information':
+        return max(alpha_final, 1.0 / (1.0 / alpha + info / alpha_kappa))
+    return float(alpha_final + (alpha - alpha_final) * math.exp(-info / alpha_info))
+
+
 #: Odometry beyond these bounds (m/s, rad/s per component) is rejected as implausible: an
 #: absurd but finite twist would make the observer's integration arbitrarily stiff.
 MAX_SPEED = 100.0
@@ -282,13 +306,8 @@ class Estimator:
 
     def gain(self, info):
         """Observer gain for a line that received excitation ``info`` (see set_params)."""
-        if not self.alpha_final:
-            return self.alpha0
-        info = max(info, 0.0)
-        if self.gain_schedule == 'information':
-            return max(self.alpha_final, 1.0 / (1.0 / self.alpha0 + info / self.alpha_kappa))
-        return float(self.alpha_final + (self.alpha0 - self.alpha_final) * math.exp(
-            -info / self.alpha_info))
+        return gain_schedule(info, self.alpha0, self.alpha_final, self.gain_schedule,
+                             self.alpha_info, self.alpha_kappa)
 
     def add_odom(self, t, v_base, w_base):
         """Buffer an odometry twist given in base_link; ValueError if rejected.

@@ -18,6 +18,7 @@ from .extrinsic import Extrinsic
 from .law import ActiveLaw, best_reachable, LineInformation, Planar, SixDof
 from .geometry import binormalized_from_euclidean, line_error, se3_exp, transform_line
 from .metrics import convergence_time
+from .estimator import GAIN_SCHEDULES, gain_schedule
 from .observer import LineObserver
 
 
@@ -29,7 +30,9 @@ class SimConfig:
     dt: float = 0.005            # control / measurement period (s)
     alpha: float = 2000.0
     alpha_final: float = 0.0     # gain schedule as the estimator node's (0: constant alpha)
-    alpha_info: float = 0.3      # excitation int sigma_1^2 dt over which alpha decays by 1/e
+    alpha_info: float = 0.3      # 'exponential': excitation over which alpha decays by 1/e
+    gain_schedule: str = 'exponential'   # or 'information' (the node's default)
+    alpha_kappa: float = 10.0    # 'information': the gain falls like alpha_kappa / I
     k1: float = 1.0
     k2: float = 1.0
     sigma_des: tuple = (0.1, 0.2)
@@ -138,15 +141,18 @@ class SimResult:
 class _ObserverRuns:
     """The paper's observer (eq. obs_z) for all lines of all runs, one numpy bank.
 
-    With ``cfg.alpha_final`` > 0 the gain follows the estimator node's schedule: each run's
-    gain decays from alpha to alpha_final as exp(-I / alpha_info), I the excitation
-    int sigma_1^2 dt (measured twist) of its least excited line (Estimator's default: one
-    gain for the lines of a message, the least excited one's).
+    With ``cfg.alpha_final`` > 0 the gain follows the estimator node's schedule
+    (:func:`estimator.gain_schedule`, ``cfg.gain_schedule``) of I, the excitation
+    int sigma_1^2 dt (measured twist): 'exponential' with one gain per run, its least
+    excited line's (as the node had it); 'information' with one gain per line (as the node
+    has it now).
     """
 
     def __init__(self, cfg, R, N):
-        if not (cfg.alpha_final >= 0 and cfg.alpha_info > 0):
-            raise ValueError('alpha_final must be >= 0 and alpha_info > 0')
+        if not (cfg.alpha_final >= 0 and cfg.alpha_info > 0 and cfg.alpha_kappa > 0):
+            raise ValueError('alpha_final must be >= 0, alpha_info and alpha_kappa > 0')
+        if cfg.gain_schedule not in GAIN_SCHEDULES:
+            raise ValueError(f"gain_schedule must be one of {', '.join(GAIN_SCHEDULES)}")
         self.cfg, self.R, self.N = cfg, R, N
         self.obs = LineObserver(cfg.alpha, cfg.max_substep, cfg.hysteresis)
         self.excitation = np.zeros((R, N))
@@ -158,7 +164,10 @@ class _ObserverRuns:
         c = self.cfg
         if not c.alpha_final:
             return None
-        a = c.alpha_final + (c.alpha - c.alpha_final) * np.exp(-self.excitation / c.alpha_info)
+        a = gain_schedule(self.excitation, c.alpha, c.alpha_final, c.gain_schedule,
+                          c.alpha_info, c.alpha_kappa)
+        if c.gain_schedule == 'information':
+            return a.reshape(-1)
         return np.repeat(a.max(-1), self.N)
 
     def update(self, h0, h1, tw, t):
