@@ -27,7 +27,10 @@ NOISE = ['--noise-h', '2e-4', '--noise-twist', '0.02']
 SETTINGS = (('noise-free', []),
             ('closed-loop noise, paper observer (alpha 2000)', NOISE),
             ('closed-loop noise, node schedule (alpha 300 -> 5)',
-             NOISE + ['--alpha', '300', '--alpha-final', '5']))
+             NOISE + ['--alpha', '300', '--alpha-final', '5']),
+            ('closed-loop noise, node schedule (information: 3e5, kappa 10, floor 5)',
+             NOISE + ['--alpha', '3e5', '--alpha-final', '5', '--gain-schedule', 'information',
+                      '--alpha-kappa', '10']))
 FILTER = ('closed-loop noise, line filter', NOISE + ['--estimator', 'filter'])
 
 
