@@ -124,6 +124,32 @@ def make_ros_prefix(prefix):
     return plain, n
 
 
+def hook_pythonpath(inst):
+    """PYTHONPATH entries that sourcing ``inst``'s setup.bash adds (its package.dsv hooks).
+
+    A plain build adds the install's site-packages; ``--symlink-install`` also the build
+    directory (build/<pkg>/share/<pkg>/hook/pythonpath_develop.dsv), where the package's
+    metadata lives then.
+    """
+    out = []
+
+    def read(dsv):
+        with open(dsv) as f:
+            for line in f:
+                kind, _, rest = line.strip().partition(';')
+                if kind == 'source' and rest.endswith('.dsv'):
+                    p = os.path.normpath(os.path.join(inst, rest))
+                    if os.path.exists(p):
+                        read(p)
+                elif kind == 'prepend-non-duplicate' and rest.startswith('PYTHONPATH;'):
+                    v = rest.split(';', 1)[1]
+                    v = v if os.path.isabs(v) else os.path.normpath(os.path.join(inst, v))
+                    if v not in out:
+                        out.insert(0, v)
+    read(os.path.join(inst, 'share', 'active_sfm_lines', 'package.dsv'))
+    return out
+
+
 def ros_env(prefix, plain, extra_pythonpath=()):
     """Return the environment of a shell that sourced <prefix>/setup.bash."""
     env = {k: v for k, v in os.environ.items()
@@ -142,6 +168,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--work', default='/tmp/wsC')
     ap.add_argument('--skip-test', action='store_true', help='no colcon test')
+    ap.add_argument('--symlink-install', action='store_true',
+                    help='colcon build --symlink-install (the scripts must still land in '
+                         'lib/active_sfm_lines)')
     args = ap.parse_args()
     work = os.path.abspath(args.work)
     logs = os.path.join(work, 'logs')
@@ -198,19 +227,21 @@ def main():
             os.makedirs(os.path.dirname(os.path.join(src, f)), exist_ok=True)
             shutil.copy2(os.path.join(ROOT, f), os.path.join(src, f))
     ws = os.path.join(work, 'ws')
-    rc = run(colcon + ['build', '--event-handlers', 'console_direct+'],
+    rc = run(colcon + ['build', '--event-handlers', 'console_direct+']
+             + (['--symlink-install'] if args.symlink_install else []),
              os.path.join(logs, 'colcon-build.log'), env=cenv, cwd=ws, check=False)
     if not check(rc == 0, f'colcon build (log {logs}/colcon-build.log)'):
         return finish(report)
     inst = os.path.join(ws, 'install', 'active_sfm_lines')
     inst_site = os.path.join(inst, 'lib', PY, 'site-packages')
-    egg = glob.glob(os.path.join(inst_site, 'active_sfm_lines-*-info'))
+    egg = (glob.glob(os.path.join(inst_site, 'active_sfm_lines-*-info'))   # plain install
+           or glob.glob(os.path.join(ws, 'build', 'active_sfm_lines', '*.egg-info')))
     requires = open(os.path.join(egg[0], 'requires.txt')).read() if egg and os.path.exists(
         os.path.join(egg[0], 'requires.txt')) else ''
     print('installed requirements:', requires.split('\n\n')[0].split())
     check('ros-jazzy' not in requires.split('\n\n')[0],
           'the colcon build declares no PyPI ROS wheel as a requirement')
-    renv = dict(env, PYTHONPATH=inst_site + os.pathsep + env['PYTHONPATH'],
+    renv = dict(env, PYTHONPATH=os.pathsep.join(hook_pythonpath(inst) + [env['PYTHONPATH']]),
                 AMENT_PREFIX_PATH=inst + os.pathsep + prefix)
     scripts = os.path.join(inst, 'lib', 'active_sfm_lines')
     names = sorted(os.listdir(scripts))
