@@ -18,7 +18,7 @@ import sys
 import time
 
 from active_sfm_lines.cli import main
-from active_sfm_lines.core.metrics import write_atomically
+from active_sfm_lines.core.metrics import format_compare, write_atomically
 
 SCENARIOS = (('6 dof, one line', ['--base', '6dof', '--lines', '1']),
              ('planar, one line', ['--base', 'planar', '--lines', '1']),
@@ -51,23 +51,13 @@ ORDER = ('passive', 'bounded', 'paper', 'information')
 
 def table(setting_rows):
     """One markdown table of a setting: [(scenario name, JSON of montecarlo --compare)]."""
-    def t(x, s):
-        return f"> {s['duration']:g}" if x is None else f'{x:.3f}'
-    out = ['| case | law | lines | failures | t_conv median (s) | t_conv p95 (s) | error median '
-           '| error p95 | path (m) | effort (m^2/s) |',
-           '|---|---|---|---|---|---|---|---|---|---|']
+    rows, cases = [], []
     for cname, js in setting_rows:
         for v in ORDER:
-            s = js['variants'].get(v)
-            if s is None:
-                continue
-            ct, er = s['convergence_time'], s['error']
-            name = f'**{v}**' if v == 'information' else v
-            out.append(f"| {cname} | {name} | {s['lines']} | {s['failures']} | "
-                       f"{t(ct['median'], s)} | {t(ct['p95'], s)} | {er['median']:.2e} | "
-                       f"{er['p95']:.2e} | {s['path_length']['median']:.2f} | "
-                       f"{s['effort']['median']:.2f} |")
-    return '\n'.join(out)
+            if v in js['variants']:
+                rows.append((f'**{v}**' if v == 'information' else v, js['variants'][v]))
+                cases.append(cname)
+    return format_compare(rows, cases)
 
 
 def main_(argv=None):

@@ -158,16 +158,22 @@ def compare_summary(res):
     }
 
 
-def format_compare(rows):
-    """Markdown table of :func:`compare_summary` results: [(label, summary)]."""
+def format_compare(rows, cases=None):
+    """Markdown table of :func:`compare_summary` results: [(label, summary)].
+
+    ``cases``: one name per row, put in a first column 'case' (tables of several settings).
+    """
     def t(x, s):
         return f"> {s['duration']:g}" if x is None else f'{x:.3f}'
-    out = ['| law | lines | failures | t_conv median (s) | t_conv p95 (s) | error median '
-           '| error p95 | path median (m) | effort median (m^2/s) |',
-           '|---|---|---|---|---|---|---|---|---|']
-    for lab, s in rows:
+    head = ('| law | lines | failures | t_conv median (s) | t_conv p95 (s) | error median '
+            '| error p95 | path median (m) | effort median (m^2/s) |')
+    out = [head, '|---' * 9 + '|']
+    if cases is not None:
+        out = ['| case ' + head, '|---' * 10 + '|']
+    for k, (lab, s) in enumerate(rows):
         ct, er = s['convergence_time'], s['error']
-        out.append(f"| {lab} | {s['lines']} | {s['failures']} | {t(ct['median'], s)} | "
+        out.append(('' if cases is None else f'| {cases[k]} ')
+                   + f"| {lab} | {s['lines']} | {s['failures']} | {t(ct['median'], s)} | "
                    f"{t(ct['p95'], s)} | {er['median']:.2e} | {er['p95']:.2e} | "
                    f"{s['path_length']['median']:.2f} | {s['effort']['median']:.2f} |")
     return '\n'.join(out)
