@@ -31,6 +31,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 from active_sfm_lines.core.batch import fit_bag  # noqa: E402
 from active_sfm_lines.core.geometry import line_error  # noqa: E402
 from active_sfm_lines.core.line_filter import LineFilter, nees  # noqa: E402
+from active_sfm_lines.core.metrics import write_atomically  # noqa: E402
 from active_sfm_lines.sim.passive import MOTIONS, passive_run  # noqa: E402
 
 DEFAULT = {'noise_h': 5e-4, 'noise_twist': 0.02}
@@ -132,8 +133,7 @@ def main(argv=None):
     res['pass'] = bool(ok_all)
     print(f'\nall criteria (noise-free matched, noisy, NEES): {"PASS" if ok_all else "FAIL"}')
     if a.json:
-        with open(a.json, 'w') as fh:
-            json.dump(res, fh, indent=1)
+        write_atomically(a.json, lambda fh: json.dump(res, fh, indent=1))
     return res
 
 

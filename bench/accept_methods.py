@@ -30,6 +30,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 from active_sfm_lines.bags.compare import batch_estimates  # noqa: E402
 from active_sfm_lines.bags.record import passive_params, record_passive  # noqa: E402
 from active_sfm_lines.bags.replay import estimator_params, replay_bag  # noqa: E402
+from active_sfm_lines.core.metrics import write_atomically  # noqa: E402
 from active_sfm_lines.sim.passive import MOTIONS  # noqa: E402
 
 CONST_2000 = {'alpha': 2000.0, 'alpha_final': 0.0}
@@ -107,8 +108,7 @@ def main(argv=None):
                   f"| {fmt(M['filter'] / M['batch'])} | {pf} | {fmt(M['observer'])} "
                   f"| {fmt(M['const2000'])} | {po} |", flush=True)
     if a.json:
-        with open(a.json, 'w') as fh:
-            json.dump(res, fh, indent=1)
+        write_atomically(a.json, lambda fh: json.dump(res, fh, indent=1))
     return res
 
 

@@ -282,8 +282,8 @@ def main(argv=None):
     r = run(a.duration, a.sample, a.warmup, a.window, a.logs, a.nice, a.rt)
     print(report(r))
     if a.json:
-        with open(a.json, 'w') as f:
-            json.dump(r, f, indent=1)
+        from active_sfm_lines.core.metrics import write_atomically
+        write_atomically(a.json, lambda f: json.dump(r, f, indent=1))
     return 0 if all(r['pass'].values()) else 1
 
 
