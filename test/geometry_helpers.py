@@ -67,3 +67,19 @@ def planar_map(ext):
     """6x3 matrix G with [v_c; w_c] = G (vx, vy, wz): the 3-dof span of an extrinsic's twists."""
     v, w = ext.planar_camera_twist(np.eye(3))
     return np.concatenate([v, w], axis=1).T
+
+
+def final_errors(est, truth):
+    """{id: error at the last stamp with both} for {stamp: (ids, d, h, l)} dicts (cloud order).
+
+    Through :func:`metrics.truth_errors`, the package's one truth matching.
+    """
+    from active_sfm_lines.core.metrics import truth_errors
+    tr = {t: (v[0], v[1], v[3], v[2]) for t, v in truth.items()}    # to (ids, d, l, h)
+    out = {}
+    for t in sorted(set(est) & set(truth)):
+        ids, d, h, l = est[t]  # noqa: E741
+        for i, e in zip(np.asarray(ids).tolist(), truth_errors(tr, t, ids, d, l, h)):
+            if np.isfinite(e):
+                out[int(i)] = float(e)
+    return out

@@ -29,7 +29,7 @@ from std_msgs.msg import String  # noqa: E402
 from active_sfm_lines import cli  # noqa: E402
 from active_sfm_lines.ros import msgs  # noqa: E402
 from active_sfm_lines.bags.bagio import BagReader, BagWriter  # noqa: E402
-from active_sfm_lines.core.geometry import line_error  # noqa: E402
+from geometry_helpers import final_errors  # noqa: E402
 from active_sfm_lines.ros.nodes.estimator import EstimatorNode  # noqa: E402
 from active_sfm_lines.ros.loop import config_file  # noqa: E402
 from active_sfm_lines.bags.record import record, record_demo, record_sim  # noqa: E402
@@ -113,20 +113,6 @@ def test_record_stops_cleanly_on_sigint(tmp_path):
         assert rd.message_counts() == {'/chatter': counts['/chatter']}
 
 
-def _final_errors(est, truth):
-    """{id: error at the last stamp with both} for {stamp: (ids, d, h, l)} dicts."""
-    out = {}
-    for t in sorted(set(est) & set(truth)):
-        ti, td, th, tl = truth[t]
-        ei, ed, eh, el = est[t]
-        for j, i in enumerate(ei.tolist()):
-            k = np.flatnonzero(ti == i)
-            if len(k):
-                out[int(i)] = float(line_error(td[k[0]], tl[k[0]], th[k[0]], ed[j], el[j],
-                                               eh[j]))
-    return out
-
-
 def _clouds(bag, topic):
     with BagReader(bag) as rd:
         return {msgs.stamp_to_sec(m.header.stamp): msgs.cloud_to_estimates(m)
@@ -150,8 +136,8 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
     # final errors at the last stamp both have (a run can end between a normals message
     # and its estimate reaching the recorder)
     both = set(common)
-    e_live = _final_errors({t: live[t] for t in both}, truth)
-    e_off = _final_errors({t: off[t] for t in both}, truth)
+    e_live = final_errors({t: live[t] for t in both}, truth)
+    e_off = final_errors({t: off[t] for t in both}, truth)
     print(f'\noffline replay vs live estimates: largest difference {diff:.3g} over '
           f'{len(common)} messages; final errors live {e_live}, offline {e_off}')
     assert sorted(e_live) == [0, 1, 2]
@@ -187,8 +173,8 @@ def test_demo_bag_replays_offline_and_live_like_the_live_run(tmp_path):
     assert played == {'odom': counts['/odom'], 'lines/normals': counts['/lines/normals']}
     assert abs(sim_now - end_ns) < 0.2e9          # the estimator's clock followed /clock
     both &= set(got)
-    e_live = _final_errors({t: live[t] for t in both}, truth)
-    e_play = _final_errors({t: got[t] for t in both}, truth)
+    e_live = final_errors({t: live[t] for t in both}, truth)
+    e_play = final_errors({t: got[t] for t in both}, truth)
     print(f'live replay (play into an estimator with use_sim_time): {len(got)} estimates, '
           f'final errors {e_play} (live {e_live})')
     assert sorted(e_play) == [0, 1, 2] and len(got) >= len(live) - 2

@@ -38,6 +38,7 @@ from active_sfm_lines.bags.record import record_demo, record_sim  # noqa: E402
 from active_sfm_lines.bags.replay import replay_bag  # noqa: E402
 from active_sfm_lines.core.geometry import line_error  # noqa: E402
 from active_sfm_lines.ros.loop import config_file, run_loop  # noqa: E402
+from geometry_helpers import final_errors  # noqa: E402
 from active_sfm_lines.ros.nodes.common import OUT_QOS  # noqa: E402
 from active_sfm_lines.ros.nodes.controller import ControllerNode  # noqa: E402
 from active_sfm_lines.ros.nodes.estimator import EstimatorNode  # noqa: E402
@@ -404,19 +405,6 @@ def test_clock_going_back_resets_once_and_estimates_like_the_first_run(capfd):
 # A bag played twice into an estimator with use_sim_time
 # --------------------------------------------------------------------------------------------
 
-def _final_errors(est, truth):
-    out = {}
-    for t in sorted(set(est) & set(truth)):
-        ti, td, th, tl = truth[t]
-        ei, ed, eh, el = est[t]
-        for j, i in enumerate(ei.tolist()):
-            k = np.flatnonzero(ti == i)
-            if len(k):
-                out[int(i)] = float(line_error(td[k[0]], tl[k[0]], th[k[0]], ed[j], el[j],
-                                               eh[j]))
-    return out
-
-
 def test_bag_played_twice_live_with_use_sim_time(tmp_path, capfd):
     bag = tmp_path / 'demo'
     record_demo(bag, duration=5.0, sim={'n_lines': 3, 'seed': 0}, clock='sim')
@@ -456,8 +444,8 @@ def test_bag_played_twice_live_with_use_sim_time(tmp_path, capfd):
     for t in second:
         for a, b in zip(first[t], second[t]):
             assert np.array_equal(a, b), t
-    e_live = _final_errors(live, truth)
-    e_play = [_final_errors(p, truth) for p in (first, second)]
+    e_live = final_errors(live, truth)
+    e_play = [final_errors(p, truth) for p in (first, second)]
     print(f'bag played twice live: final errors {e_play} (live run {e_live})')
     assert sorted(e_live) == [0, 1, 2]
     for e in e_play:
