@@ -52,6 +52,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _sim_args(p):
+    from .core.estimator import GAIN_SCHEDULES
     from .core.law import VARIANTS
     from .core.simulation import SimConfig
     d = SimConfig()     # the paper's setup (Sec. IV-A): the defaults of simulate, montecarlo
@@ -92,7 +93,7 @@ def _sim_args(p):
                         f'value with the excitation (0 = constant alpha, {d.alpha_final:g})')
     p.add_argument('--alpha-info', type=float, default=d.alpha_info,
                    help=f'excitation over which alpha decays by 1/e ({d.alpha_info:g})')
-    p.add_argument('--gain-schedule', choices=('exponential', 'information'),
+    p.add_argument('--gain-schedule', choices=GAIN_SCHEDULES,
                    default=d.gain_schedule,
                    help="with --alpha-final: 'exponential' (alpha_info; one gain per run) or "
                         "'information' (the estimator node's: 1 / (1 / alpha + I / "
