@@ -327,9 +327,10 @@ def test_sigint_during_demo(moment, tmp_path):
 # SIGINT during play
 # --------------------------------------------------------------------------------------------
 
-def _wait_for_clock(proc, timeout=60.0):
+def _wait_for_clock(proc):
     """Wait until ``proc`` has published a /clock message (the player has started)."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
     from rosgraph_msgs.msg import Clock
     ctx = rclpy.Context()
@@ -338,13 +339,10 @@ def _wait_for_clock(proc, timeout=60.0):
         node = rclpy.create_node('play_probe', context=ctx)
         got = []
         node.create_subscription(Clock, '/clock', got.append, qos_profile_sensor_data)
-        from rclpy.executors import SingleThreadedExecutor
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
-        t_end = time.monotonic() + timeout
-        while not got and time.monotonic() < t_end and proc.p.poll() is None:
-            ex.spin_once(timeout_sec=0.1)
-        assert got, 'the player published no /clock: ' + proc.err()
+        _wait(lambda: ex.spin_once(timeout_sec=0.05) or got, what='a /clock from the player',
+              proc=proc)
         ex.shutdown()
         node.destroy_node()
     finally:
