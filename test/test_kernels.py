@@ -12,7 +12,7 @@ from active_sfm_lines.core import floats
 from active_sfm_lines.core import kernels
 from active_sfm_lines.core.estimator import TwistBuffer
 from active_sfm_lines.core.extrinsic import Extrinsic
-from active_sfm_lines.core.law import ActiveLaw, eigenvalues, pinv, Planar
+from active_sfm_lines.core.law import ActiveLaw, eigenvalues, INFO_TARGET, pinv, Planar
 from active_sfm_lines.core.observer import LineObserver
 
 
@@ -225,6 +225,7 @@ def test_law_kernel_matches_numpy_for_passive_and_information(planar, variant):
     and the speed bound is reached.
     """
     rng = np.random.default_rng(21 + planar)
+    level_scale = INFO_TARGET / 0.3            # the levels were drawn for a target of 0.3
     worst, handed, limited = 0.0, 0, 0
     for trial in range(60):
         n = int(rng.integers(1, 5))
@@ -238,7 +239,7 @@ def test_law_kernel_matches_numpy_for_passive_and_information(planar, variant):
         u0 *= (0.4 if trial % 3 == 0 else rng.uniform(0.0, 0.6)) / np.linalg.norm(u0)
         for law in laws:
             law.reset(u0)
-        info = rng.uniform(0, 0.2, n) * (trial % 2)
+        info = rng.uniform(0, 0.2, n) * (trial % 2) * level_scale
         for step in range(6):
             ca, cb = (law.command(h, chi, None, info) for law in laws)
             assert ca.keys() == cb.keys()
@@ -250,7 +251,7 @@ def test_law_kernel_matches_numpy_for_passive_and_information(planar, variant):
             for law, c in zip(laws, (ca, cb)):
                 law.advance(c['u_lin_dot'], 0.05)
             assert laws[0]._known == bool(laws[1]._known)
-            info = info + rng.uniform(0, 0.1, n)
+            info = info + rng.uniform(0, 0.1, n) * level_scale
         handed += bool(laws[1]._known)
     assert worst < 1e-9
     if variant == 'information':

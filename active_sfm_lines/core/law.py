@@ -132,7 +132,9 @@ INFO_POWER = 8.0
 INFO_FLOOR = 0.1
 #: Information (m^2/s) of the least-known line (soft minimum) from which on the information law
 #: weighs the lines equally and holds their mean rate at sigma_des[0] (least speed), for good.
-INFO_TARGET = 0.3
+#: 1.0 rather than the former 0.3: with noise, the earlier hand-over left the estimator's gain
+#: schedule short of excitation (docs/information_law.md, "When to hold").
+INFO_TARGET = 1.0
 #: Time constant (s) of the information law's approach to the maximiser, below the
 #: acceleration bound (the approach is at nu_dot_max until within nu_dot_max * INFO_TAU).
 INFO_TAU = 0.05
