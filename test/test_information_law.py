@@ -261,6 +261,25 @@ def test_information_law_beats_passive_on_a_small_batch():
                 >= 2 * np.percentile(out['information'], q, method='higher'))
 
 
+def test_information_law_no_worse_than_bounded_with_noise_on_the_planar_base():
+    """Issue 13, with noise: final errors no worse than the eigenvalue (bounded) law's.
+
+    The case that missed it with INFO_TARGET 0.3 (planar base, one line, the estimator node's
+    information gain schedule, 2e-4 rad / 2 %; docs/information_law.md, "When to hold"), on 30
+    seeded runs: measured median 8.51e-4 against 1.01e-3, p95 2.63e-3 against 2.65e-3 (with
+    0.3 this test fails: median 1.016e-3 against 1.012e-3 here, 1.22e-3 against 1.17e-3 over
+    100 runs).
+    """
+    out = {}
+    for v in ('bounded', 'information'):
+        cfg = SimConfig(variant=v, base='planar', nu0=1.0, nu_max=1.0, noise_h=2e-4,
+                        noise_twist=0.02, alpha=3e5, alpha_final=5.0,
+                        gain_schedule='information', alpha_kappa=10.0)
+        out[v] = planar_scenario(cfg, n_lines=1, seed=5, runs=30).error[-1].ravel()
+    for q in (50, 95):
+        assert np.percentile(out['information'], q) <= np.percentile(out['bounded'], q), q
+
+
 def test_observer_accepts_one_gain_per_line():
     rng = np.random.default_rng(8)
     h = _unit(rng, 3)
