@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from active_sfm_lines import params as schema
 from active_sfm_lines.core import law as ctl
 from active_sfm_lines.core.extrinsic import Extrinsic
 from active_sfm_lines.core.geometry import skew
@@ -270,11 +271,12 @@ def test_information_law_no_worse_than_bounded_with_noise_on_the_planar_base():
     0.3 this test fails: median 1.016e-3 against 1.012e-3 here, 1.22e-3 against 1.17e-3 over
     100 runs).
     """
+    node = schema.defaults('estimator')          # the node's gain schedule, one source
+    schedule = {k: node[k] for k in ('alpha', 'alpha_final', 'gain_schedule', 'alpha_kappa')}
     out = {}
     for v in ('bounded', 'information'):
         cfg = SimConfig(variant=v, base='planar', nu0=1.0, nu_max=1.0, noise_h=2e-4,
-                        noise_twist=0.02, alpha=3e5, alpha_final=5.0,
-                        gain_schedule='information', alpha_kappa=10.0)
+                        noise_twist=0.02, **schedule)
         out[v] = planar_scenario(cfg, n_lines=1, seed=5, runs=30).error[-1].ravel()
     for q in (50, 95):
         assert np.percentile(out['information'], q) <= np.percentile(out['bounded'], q), q
