@@ -202,6 +202,123 @@ def test_unseen_lines_are_dropped():
 
 
 # --------------------------------------------------------------------------------------------
+# joint covariance of the lines seen by one camera
+# --------------------------------------------------------------------------------------------
+
+def _one_line(run, k):
+    """Return a feeder of the run's events with only line k in each normals message."""
+    def feed(f):
+        out = []
+        for kind, i in run.events:
+            if kind == 'odom':
+                f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+            else:
+                t, ids, h = run.normals[i]
+                out.append(f.add_normals(t, ids[k:k + 1], h[k:k + 1]))
+        return out
+    return feed
+
+
+def test_without_twist_noise_the_joint_update_is_the_per_line_kernel():
+    """Without twist noise the joint numpy update equals three one-line filters.
+
+    noise_twist 0 leaves the lines uncorrelated; a filter of one line runs the scalar kernels.
+    """
+    run = passive_run('arc', duration=3.0, seed=4, odom_noise=0.02, normal_noise=5e-4)
+    f = LineFilter(run.extrinsic, noise_twist=0.0)
+    last = run.feed(f)[-1]
+    C = f.C
+    assert np.abs(C - np.kron(np.eye(3), np.ones((4, 4))) * C).max() == 0.0
+    for k in range(3):
+        g = LineFilter(run.extrinsic, noise_twist=0.0)
+        o = _one_line(run, k)(g)[-1]
+        for key in ('d', 'h', 'cov'):
+            assert np.allclose(o[key][0], last[key][k], rtol=1e-7, atol=1e-13), (k, key)
+
+
+def test_twist_noise_correlates_the_lines_and_the_joint_filter_uses_it():
+    """One pose error moves every line: the joint filter beats one filter per line.
+
+    Rotation in place, 2 % twist noise: the normals of all three lines see the same yaw
+    error. Over seeds 0..5 the RMS final error of the joint filter is below that of three
+    separate one-line filters (the former design) on every line.
+    """
+    E, S = [], []
+    for seed in range(6):
+        run = passive_run('rotation', seed=seed, odom_noise=0.02, normal_noise=5e-4)
+        f = LineFilter(run.extrinsic)
+        o = run.feed(f)[-1]
+        _, _, d, l, h = run.truth[-1]
+        E.append(line_error(d, l, h, o['d'], o['l'], o['h']))
+        sep = []
+        for k in range(3):
+            ok = _one_line(run, k)(LineFilter(run.extrinsic))[-1]
+            sep.append(line_error(d[k:k + 1], l[k:k + 1], h[k:k + 1], ok['d'], ok['l'],
+                                  ok['h'])[0])
+        S.append(sep)
+        corr = f.C / np.sqrt(np.outer(np.diag(f.C), np.diag(f.C)))
+        assert np.abs(corr[:4, 4:]).max() > 0.1          # the lines are correlated
+    rms = lambda x: np.sqrt(np.mean(np.square(x), 0))   # noqa: E731
+    assert np.all(rms(E) < rms(S)), (rms(E), rms(S))
+
+
+def test_late_odometry_holds_several_messages_and_ends_as_if_in_order():
+    """Odometry 0.1 s late: the held messages are re-applied in order when covered.
+
+    From 0.2 s on, up to four normals messages wait on held poses at a time; the end state is
+    that of in-order messages.
+    """
+    run = passive_run('arc', duration=2.0, seed=6, odom_noise=0.02, normal_noise=5e-4)
+    delay = lambda t: t + 0.1 if t > 0.2 else t - 1.0     # noqa: E731 (a pose from the start)
+    ev = [(delay(run.odom_t[i]) if k == 'odom' else run.normals[i][0], k == 'odom', k, i)
+          for k, i in run.events]
+    late = LineFilter(run.extrinsic, odom_hold=0.2)
+    waiting = 0
+    for _, _, kind, i in sorted(ev):
+        if kind == 'odom':
+            late.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+        else:
+            late.add_normals(*run.normals[i])
+        waiting = max(waiting, len(late._held[1]) if late._held else 0)
+    ref = LineFilter(run.extrinsic, odom_hold=0.2)
+    pending = []
+    for kind, i in run.events:
+        if kind == 'odom':
+            ref.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+        else:
+            pending.append(run.normals[i])
+        while pending and pending[0][0] <= ref.reckoner.last:
+            ref.add_normals(*pending.pop(0))
+    assert waiting >= 3 and ref.redone == 0 and late.resets == 0
+    assert late.redone >= 3 * (len(run.normals) - 8)      # all but the first 0.2 s
+    assert np.allclose(late.Q, ref.Q, atol=1e-12) and np.allclose(late.c, ref.c, atol=1e-12)
+    assert np.allclose(late.C, ref.C, rtol=1e-9, atol=1e-20)
+
+
+def test_a_line_missing_for_a_while_is_carried_with_the_others():
+    """A line absent for less than max_gap is carried with the others and not reset.
+
+    Line 2 absent from 1.0 to 1.3 s: when it returns its prediction agrees with its normal
+    (NIS below the 99.9 % chi-square bound).
+    """
+    run = passive_run('straight', duration=4.0, seed=7, odom_noise=0.02, normal_noise=5e-4)
+    f = LineFilter(run.extrinsic)
+    outs = []
+    for kind, i in run.events:
+        if kind == 'odom':
+            f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+        else:
+            t, ids, h = run.normals[i]
+            n = 2 if 1.0 <= t <= 1.3 else 3
+            outs.append(f.add_normals(t, ids[:n], h[:n]))
+    assert not any(o['reset'].any() for o in outs)
+    back = next(o for o, m in zip(outs, run.normals) if m[0] > 1.3)
+    assert back['nis'][2] < 13.8 and back['innovation'][2] < 5e-3, back['nis']
+    _, _, d, l, h = run.truth[-1]
+    assert np.all(line_error(d, l, h, outs[-1]['d'], outs[-1]['l'], outs[-1]['h']) < 0.02)
+
+
+# --------------------------------------------------------------------------------------------
 # acceptance (issue 11, the part that concerns the core)
 # --------------------------------------------------------------------------------------------
 
@@ -255,8 +372,8 @@ def test_noise_free_filter_with_exact_odometry_reproduces_the_batch(noise_free):
 @pytest.mark.xfail(strict=True, reason='with the noisy bags\' parameters (noise_h 5e-4, '
                    'noise_twist 0.02) the filter forgets at the rate 2 % twist noise implies '
                    'and stays at that accuracy on exact data: seed 0 gives the rotation in '
-                   'place line 2 4.6e-4 (12x the batch) and line 3 8.4e-4 (2.5x); the other '
-                   'bags pass (at most 2.7x); see bench/accept_filter.py')
+                   'place id 1 2.3e-4 (5.9x the batch) and the straight drive id 0 3.2e-6 '
+                   '(3.2x); every line is below 5e-4; see bench/accept_filter.py')
 def test_noise_free_filter_with_default_parameters_within_3x_of_batch_and_5e_4(noise_free):
     for bag, r in noise_free.items():
         assert np.all(r['default'] <= 3 * r['batch']), (bag, r)
@@ -278,12 +395,12 @@ def noisy():
     return out
 
 
-@pytest.mark.xfail(strict=True, reason='seeds 0..9 give a ratio of medians of 1.60 for the arc '
-                   '(line 3) and 1.86 for the rotation in place (line 1); over 40 seeds the '
-                   'ratios are <= 1.06 and the filter\'s RMS error is below the batch\'s on '
-                   'every line: the 10-seed median of two partly independent heavy-tailed '
-                   'errors fluctuates by more than 1.5x (blocks of 10 seeds: 0.54 to 1.86)')
 def test_noisy_filter_median_within_1p5x_of_batch_median(noisy):
+    """Seeds 0..9: at most 1.15x (rotation in place id 2).
+
+    One filter per line gave 1.60 (arc id 2) and 1.86 (rotation id 0): the joint covariance
+    is what meets it.
+    """
     for bag, (E, B, _) in noisy.items():
         assert np.all(np.median(E, 0) <= 1.5 * np.median(B, 0)), bag
 

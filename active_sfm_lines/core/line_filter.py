@@ -1,10 +1,11 @@
-"""Recursive per-line estimator beside the paper's observer: an EKF on the 4-dof line chart.
+"""Recursive estimator beside the paper's observer: an EKF of all lines on the 4-dof line chart.
 
 The paper's observer (eq. obs_z) corrects chi with a constant gain alpha; it does not
 accumulate information over time, so with noisy normals it stays far from what the data allow.
 This filter keeps, per line, the minimal state of :mod:`line_model` -- the line in the CURRENT
-camera frame as h and chi = d / l (Sec. III) in the chart (Q = [h, b1, b2], c), with a 4x4
-covariance P -- and treats each normals message as a Kalman measurement.
+camera frame as h and chi = d / l (Sec. III) in the chart (Q = [h, b1, b2], c) -- and one
+joint covariance C (4N x 4N) of all lines, and treats each normals message as a Kalman
+measurement of the lines it carries.
 
 Model
 -----
@@ -13,13 +14,17 @@ Model
   twists (:class:`dead_reckoning.DeadReckoner`, exact SE(3) steps); the line is carried into
   the new camera frame exactly, n_B = R^T (h - t x chi), d_B = R^T chi (eq. depth_moment
   under a rigid motion, the integral of eqs. ddyn-depthdyn), and P by the Jacobian of that map
-  (:func:`line_model.transform`): P <- F P F^T + G Q G^T, with Q the covariance of T_rel's
-  error implied by the relative twist noise ``noise_twist`` (see
-  :meth:`DeadReckoner.pose_noise`: each base_link twist component of each odometry sample has
-  std noise_twist |component|; its covariance is mapped to the camera twist by the extrinsic
-  and integrated with the interpolation weights). Twist noise is thus process noise of the
-  line in the camera frame: it is what limits how far back measurements stay informative.
-  With noise_twist = 0 the filter is an EKF on the static line expressed in moving
+  (:func:`line_model.transform`): C <- F C F^T + G Q G^T, F = diag(F_i), G = [G_1; ...; G_N]
+  stacked over the lines, with Q the covariance of T_rel's error implied by the relative twist
+  noise ``noise_twist`` (see :meth:`DeadReckoner.pose_noise`: each base_link twist component
+  of each odometry sample has std noise_twist |component|; its covariance is mapped to the
+  camera twist by the extrinsic and integrated with the interpolation weights). Twist noise is
+  thus process noise of the lines in the camera frame: it is what limits how far back
+  measurements stay informative. It is ONE pose error for all lines, so it correlates them
+  (the blocks G_i Q G_j^T): a normal of one line then also corrects the others, which is how
+  the shared yaw error of a rotation in place is seen by three lines at once. Every tracked
+  line is carried to each message's camera, measured or not. With noise_twist = 0 the lines
+  stay uncorrelated and the filter is an EKF on each static line expressed in moving
   coordinates: the information of all past normals accumulates.
 * Measurement: the measured normal h_meas against the predicted h, residual in h's tangent
   plane (:func:`line_model.residual`, sign-invariant), noise std ``noise_h`` (rad) per
@@ -33,28 +38,31 @@ Model
   passive bags it held the noise-free estimates up to 11x (rotation) and 3x (creep) away from
   the batch's even with exact odometry (noise_twist 0); with the flat prior and noise_twist 0
   the filter reproduces the batch on every line of every bag (ratios 0.96 to 1.00).
-* Chart updates: delta = K r, (Q, c) <- retract(Q, c, delta), P <- P - K S K^T.
+* Chart updates: one joint update per message, delta = K r for every line (the measured
+  lines' residuals r stacked), (Q, c) <- retract(Q, c, delta), C <- C - K S K^T. The
+  reported covariance of a line (``cov``, ``P``) is its diagonal block of C.
 * Held poses: a normals message whose stamp is past the newest odometry sample is processed
-  at once with the held twist (for its outputs), and re-applied from the line's previous
-  state with the interpolated pose when the odometry covering it arrives
-  (:meth:`LineFilter.add_odom`): the pose error of holding (1/2 a dt^2, about 1e-5 rad at
-  30/50 Hz) would otherwise be read as parallax.
+  at once with the held twist (for its outputs), and re-applied -- from the state before it,
+  with any later held messages -- with the interpolated pose when the odometry covering it
+  arrives (:meth:`LineFilter.add_odom`): the pose error of holding (1/2 a dt^2, about 1e-5
+  rad at 30/50 Hz) would otherwise be read as parallax.
 
-Resets: an interval longer than ``max_gap``, odometry that does not cover it (a hole longer
-than max_gap, or no pose at either end), or a propagation that fails (the estimated line
-through the camera centre) re-initialises the line: h from the new normal, chi kept
-(projected orthogonal to h) with the prior covariance. The state never becomes NaN.
+Resets: an interval longer than ``max_gap`` since the previous message, or odometry that does
+not cover it (a hole longer than max_gap, or no pose at either end), leaves no line in the
+new camera frame; a propagation that fails (the estimated line through the camera centre) does
+so for that line. Such a line, or one unseen for longer than max_gap, is re-initialised when
+it is next measured: h from the new normal, chi kept (projected orthogonal to h), the prior
+covariance, uncorrelated with the others. The state never becomes NaN.
 
 Mismatches with the simulated bags, stated: the filter uses the measured twist components for
 the twist noise std (the simulation scales the true ones), ignores the interpolation error of
-the true motion between odometry samples and the correlation between lines (one pose error is
-shared by all lines of a camera; each line's filter treats it as its own), and evaluates the
-twist-noise covariance in the camera frame at t1.
+the true motion between odometry samples, and evaluates the twist-noise covariance in the
+camera frame at t1.
 
-Per message cost: one pose query, one pose-noise covariance per group of lines sharing their
-previous stamp, then per line the scalar kernels of :mod:`line_kernels` (the numpy
-:mod:`line_model` is their reference), and one batched eigvalsh for the outputs
-(bench/bench_filter.py).
+Per message cost: one pose query, one pose-noise covariance, then per line the scalar
+propagation of :mod:`line_kernels` (the numpy :mod:`line_model` is its reference), one
+numpy propagation and update of the joint covariance (one line alone: the scalar kernels
+only), and one batched eigvalsh for the outputs (bench/bench_filter.py).
 """
 
 import math
@@ -86,12 +94,15 @@ class LineFilter:
                         prior_chi=prior_chi, id_timeout=id_timeout, max_gap=max_gap,
                         odom_hold=odom_hold, converged_std=converged_std)
         self._ids = []          # id of each row
-        self._s = []            # per row: line_kernels state (chart and covariance)
-        self._t = []            # stamp of each row's state
-        self._pose = []         # dead-reckoned camera pose (R9, p3) used at that stamp, or None
-        self._pend = []         # per row: None or (state before, t0, pose at t0, t1, h1)
+        self._s = []            # per row: line_kernels state (chart and its marginal P)
+        self._t = []            # stamp at which each row was last measured
+        self._valid = []        # per row: its chart is in the camera frame at self._tj
+        self._C = np.zeros((0, 0))   # joint covariance of every row's chart (4N, 4N)
+        self._tj = None         # stamp of the rows' common camera frame
+        self._Tj = None         # dead-reckoned camera pose at _tj (R9, p3), or None
+        self._held = None       # (state before, [messages]) processed with a held pose
         self.t_normals = None
-        self.redone = 0         # measurements re-applied once the odometry covered them
+        self.redone = 0         # lines of messages re-applied once the odometry covered them
         self.resets = 0
 
     def reset(self):
@@ -100,7 +111,9 @@ class LineFilter:
         For time that went back (see :mod:`.timegate`), as :meth:`Estimator.reset`.
         """
         self.reckoner = DeadReckoner(self.extrinsic, self.reckoner.duration)
-        self._ids, self._s, self._t, self._pose, self._pend = [], [], [], [], []
+        self._ids, self._s, self._t, self._valid = [], [], [], []
+        self._C = np.zeros((0, 0))
+        self._tj = self._Tj = self._held = None
         self.t_normals = None
 
     def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
@@ -159,8 +172,13 @@ class LineFilter:
 
     @property
     def t_last(self):
-        """Stamp of each line's state (N,)."""
+        """Stamp at which each line was last measured (N,)."""
         return np.array(self._t)
+
+    @property
+    def C(self):
+        """Joint covariance of all lines' chart coordinates (4N, 4N), in row order."""
+        return self._C.copy()
 
     def add_odom(self, t, v_base, w_base):
         """Buffer an odometry twist given in base_link; ValueError if rejected.
@@ -169,28 +187,39 @@ class LineFilter:
         covered are re-applied from their previous state with the interpolated pose.
         """
         self.reckoner.add(t, v_base, w_base)
-        if any(p is not None for p in self._pend):
-            self._redo(float(t))
+        if self._held is not None and self._held[1][0][0] <= self.reckoner.last:
+            self._redo()
 
-    def _redo(self, t_odom):
-        groups = {}
-        for r, p in enumerate(self._pend):
-            if p is not None and p[3] <= t_odom:
-                groups.setdefault((p[1], p[3], p[0] is None), []).append(r)
-        for (t0, t1, fresh), rows in groups.items():
-            T1 = self.reckoner.pose(t1)
-            for r in rows:
-                self._pose[r] = T1
-            if not fresh:
-                T0 = self._pend[rows[0]][2]
-                for r in rows:
-                    self._s[r][:] = self._pend[r][0]
-                n_resets = self.resets           # counted when the message came
-                self._advance(rows, [self._pend[r][4] for r in rows], t0, t1, T0, T1)
-                self.resets = n_resets
-                self.redone += len(rows)
-            for r in rows:
-                self._pend[r] = None
+    def _snapshot(self):
+        return ([list(x) for x in self._s], list(self._ids), list(self._t), list(self._valid),
+                self._C.copy(), self._tj, self._Tj)
+
+    def _redo(self):
+        """Restore the state before the first held message and process the held ones again."""
+        (S, ids, ts, valid, C, self._tj, self._Tj), msgs = self._held
+        self._s, self._ids, self._t, self._valid, self._C = S, ids, ts, valid, C
+        self._held = None
+        n_resets = self.resets                   # counted when the messages came
+        for t, idl, hl in msgs:
+            T1 = self._pose_at(t)
+            self._hold(t, idl, hl, T1)
+            if self._held is None:
+                self.redone += len(idl)
+            self._process(t, idl, hl, T1)
+        self.resets = n_resets
+
+    def _pose_at(self, t):
+        try:
+            return self.reckoner.pose(t, self.odom_hold)
+        except ValueError:
+            return None
+
+    def _hold(self, t, idl, hl, T1):
+        """Keep a message processed with a held pose, to be re-applied (see add_odom)."""
+        if self._held is None and T1 is not None and t > self.reckoner.last:
+            self._held = (self._snapshot(), [])
+        if self._held is not None:
+            self._held[1].append((t, idl, hl))
 
     # ----------------------------------------------------------------------------------------
     def _prior_diag(self):
@@ -263,48 +292,14 @@ class LineFilter:
             raise ValueError(f'normals stamp {t:.6f} not after the previous one '
                              f'{self.t_normals:.6f} (duplicate or out of order): dropped')
         self.t_normals = t
-        if self._t and t - min(self._t) > self.id_timeout:
-            self._drop_unseen(t)
-        try:
-            T1 = self.reckoner.pose(t, self.odom_hold)
-        except ValueError:
-            T1 = None
-        row_of = {i: r for r, i in enumerate(self._ids)}
-        n = len(idl)
-        rows = [row_of.get(i, -1) for i in idl]
-        new = [r < 0 for r in rows]
-        reset = [False] * n
-        innovation = [0.0] * n
-        nis = [0.0] * n
-        groups = {}
-        for j, r in enumerate(rows):
-            if r >= 0:
-                groups.setdefault(self._t[r], []).append(j)
-        held = T1 is not None and t > self.reckoner.last
-        for t0, js in groups.items():
-            rs = [rows[j] for j in js]
-            T0 = self._pose[rs[0]]
-            for j, r in zip(js, rs):     # kept to be re-applied once odometry covers t
-                self._pend[r] = (list(self._s[r]), t0, T0, t, hl[j]) if held else None
-            res = self._advance(rs, [hl[j] for j in js], t0, t, T0, T1)
-            for j, (inn, ns, rst) in zip(js, res):
-                innovation[j], nis[j], reset[j] = inn, ns, rst
-        for j in range(n):
-            if new[j]:
-                rows[j] = len(self._ids)
-                self._ids.append(idl[j])
-                self._s.append(self._start(hl[j]))
-                self._t.append(t)
-                self._pose.append(T1)
-                self._pend.append((None, t, None, t, hl[j]) if held else None)
-            else:
-                self._t[rows[j]] = t
-                self._pose[rows[j]] = T1
+        T1 = self._pose_at(t)
+        self._hold(t, idl, hl, T1)
+        rows, new, reset, innovation, nis = self._process(t, idl, hl, T1)
         out = self.estimates(rows, hl)
         out.update(ids=ids.astype(np.uint32), innovation=np.array(innovation),
                    nis=np.array(nis), new=np.array(new, bool), reset=np.array(reset, bool),
                    converged=out['std_max'] <= self.converged_std,
-                   failed=np.zeros(n, bool), sigma2=self._sigma2(t, out['h']))
+                   failed=np.zeros(len(idl), bool), sigma2=self._sigma2(t, out['h']))
         return out
 
     def _sigma2(self, t, h):
@@ -323,32 +318,165 @@ class LineFilter:
             out.append((s, s / max(a * a, b * b, c * c)))
         return np.array(out).reshape(-1, 2)
 
-    def _advance(self, rows, hs, t0, t1, T0, T1):
-        """Propagate rows (sharing t0 and T0) to t1 and update them with normals hs.
+    def _process(self, t, idl, hl, T1):
+        """Carry every line to the camera at t (pose T1 or None) and update the measured ones.
 
-        Returns [(innovation, nis, reset)] per row.
+        Returns (rows, new, reset, innovation, nis), per measured line.
         """
-        ok = self._interval_ok(t0, t1, T1, T0)
-        if ok:
-            R, tt = relative(T0, T1)
-            tau = _mtv(R, tt)
-            factors = (self.reckoner.pose_noise_factors(t0, t1, self.noise_twist)
-                       if self.noise_twist > 0 else ())
-        var_h = self.noise_h ** 2
-        out = []
-        for r, hm in zip(rows, hs):
-            s = self._s[r]
-            reset = False
-            if not (ok and lk.propagate(s, R, tau, factors)):
-                s[:] = self._restart(s, hm)
-                reset = True
+        if self._t and t - min(self._t) > self.id_timeout:
+            self._drop_unseen(t)
+        self._propagate(t, T1)
+        row_of = {i: r for r, i in enumerate(self._ids)}
+        rows = [row_of.get(i, -1) for i in idl]
+        new = [r < 0 for r in rows]
+        reset = [False] * len(idl)
+        for j, r in enumerate(rows):
+            if new[j]:
+                rows[j] = self._append(idl[j], self._start(hl[j]), t)
+            elif not self._valid[r] or t - self._t[r] > self.max_gap:
+                self._set_row(r, self._restart(self._s[r], hl[j]))
+                reset[j] = True
                 self.resets += 1
-            inn, nis = lk.update(s, hm, var_h)
-            if not lk.finite(s):             # never NaN downstream: restart the line
-                s[:] = self._start(hm)
-                reset = True
-            out.append((inn, nis, reset))
-        return out
+            self._t[rows[j]] = t
+        upd = [j for j in range(len(idl)) if not new[j]]     # a new line's prior is its normal
+        innovation, nis = [0.0] * len(idl), [0.0] * len(idl)
+        failed = False
+        if upd:
+            inn, ns, failed = self._update([rows[j] for j in upd], [hl[j] for j in upd])
+            for j, a, b in zip(upd, inn, ns):
+                innovation[j], nis[j] = a, b
+        if failed:                       # never NaN downstream: restart what was measured
+            self._C[:] = 0.0
+            self._valid = [False] * len(self._ids)
+            for j, r in enumerate(rows):
+                self._set_row(r, self._start(hl[j]))
+                reset[j] = True
+        return rows, new, reset, innovation, nis
+
+    def _append(self, i, state, t):
+        r = len(self._ids)
+        self._ids.append(i)
+        self._s.append(state)
+        self._t.append(t)
+        self._valid.append(True)
+        C = np.zeros((4 * r + 4, 4 * r + 4))
+        C[:4 * r, :4 * r] = self._C
+        self._C = C
+        self._set_row(r, state)
+        return r
+
+    def _set_row(self, r, state):
+        """Row r becomes ``state`` (chart and P), uncorrelated with the other rows."""
+        self._s[r] = state
+        self._valid[r] = True
+        k = 4 * r
+        self._C[k:k + 4, :] = 0.0
+        self._C[:, k:k + 4] = 0.0
+        self._C[k:k + 4, k:k + 4] = np.reshape(state[P0:], (4, 4))
+
+    def _propagate(self, t, T1):
+        """Carry the valid rows from the camera at _tj to the camera at t (joint covariance).
+
+        One relative pose for all rows: its error (twist noise) is shared, so the rows'
+        cross-covariances get G_i Q G_j^T. Rows that cannot be carried become invalid (they
+        restart when measured again).
+        """
+        t0, T0 = self._tj, self._Tj
+        self._tj, self._Tj = t, T1
+        rows = [r for r, v in enumerate(self._valid) if v]
+        if not rows:
+            return
+        if t0 is None or not self._interval_ok(t0, t, T1, T0):
+            self._valid = [False] * len(self._ids)
+            self._C[:] = 0.0
+            return
+        R, tt = relative(T0, T1)
+        tau = _mtv(R, tt)
+        factors = (self.reckoner.pose_noise_factors(t0, t, self.noise_twist)
+                   if self.noise_twist > 0 else [])
+        if self.n_lines == 1:            # one line: the kernel's marginal P is the joint one
+            st = self._s[0]
+            st[P0:] = self._C.ravel().tolist()
+            if lk.propagate(st, R, tau, factors) is None:
+                self._valid[0] = False
+                self._C[:] = 0.0
+            else:
+                self._C = np.reshape(st[P0:], (4, 4))
+            return
+        n = 4 * self.n_lines
+        F = np.zeros((n, n))
+        G = np.zeros((self.n_lines, 4, len(factors)))
+        for r in rows:
+            j = lk.propagate(self._s[r], R, tau, factors, marginal=False)
+            if j is None:                # through the camera centre: F_r = 0 clears it
+                self._valid[r] = False
+            else:
+                F[4 * r:4 * r + 4, 4 * r:4 * r + 4] = j[0]
+                if factors:
+                    G[r] = np.transpose(j[1])
+        G = G.reshape(n, -1)
+        C = F @ self._C @ F.T
+        if factors:
+            C += (G * [v for v, _ in factors]) @ G.T
+        self._C = 0.5 * (C + C.T)
+        self._mirror()
+
+    def _update(self, rows, hl):
+        """Joint Kalman update of all rows with the normals hl of ``rows``.
+
+        Returns (innovation angles, NIS, failed), NIS from each line's own innovation
+        covariance; ``failed`` if the update is not finite (nothing applied).
+        """
+        m = len(rows)
+        res = [lk.measure(self._s[r], hm) for r, hm in zip(rows, hl)]
+        innovation = [math.atan2(math.hypot(ra, rb), a) for a, ra, rb in res]
+        var_h = self.noise_h ** 2
+        if self.n_lines == 1:            # the scalar kernel (the same formulas)
+            s = self._s[0][:P0] + self._C.ravel().tolist()
+            _, ns = lk.update(s, hl[0], var_h)
+            if not lk.finite(s):
+                return innovation, [0.0], True
+            self._s[0] = s
+            self._C[:] = np.reshape(s[P0:], (4, 4))
+            return innovation, [ns], False
+        sel = np.empty(2 * m, np.int64)
+        sel[0::2] = 4 * np.array(rows) + 1
+        sel[1::2] = 4 * np.array(rows)
+        coef = np.empty(2 * m)
+        coef[0::2] = [a for a, _, _ in res]
+        coef[1::2] = -coef[0::2]
+        r = np.array([x for _, ra, rb in res for x in (ra, rb)])
+        W = self._C[:, sel] * coef                      # C H^T, H = coef e_sel^T
+        S = W[sel] * coef[:, None] + var_h * np.eye(2 * m)
+        try:
+            K = np.linalg.solve(S, W.T).T
+        except np.linalg.LinAlgError:
+            return innovation, [0.0] * m, True
+        delta = K @ r
+        C = self._C - K @ W.T
+        if not math.isfinite(delta.sum() + C.sum()):
+            return innovation, [0.0] * m, True
+        self._C = 0.5 * (C + C.T)
+        dl = delta.reshape(-1, 4).tolist()
+        for k, v in enumerate(self._valid):
+            if v:
+                lk.retract(self._s[k], dl[k])
+        self._mirror()
+        nis = []
+        for j in range(m):
+            s00, s01, s11 = S[2 * j, 2 * j], S[2 * j, 2 * j + 1], S[2 * j + 1, 2 * j + 1]
+            ra, rb = r[2 * j], r[2 * j + 1]
+            nis.append((s11 * ra * ra - 2.0 * s01 * ra * rb + s00 * rb * rb)
+                       / (s00 * s11 - s01 * s01))
+        return innovation, nis, False
+
+    def _mirror(self):
+        """Copy the joint covariance's diagonal blocks into the rows' states (marginal P)."""
+        n = len(self._s)
+        ar = np.arange(n)
+        blocks = self._C.reshape(n, 4, n, 4)[ar, :, ar, :].reshape(n, 16).tolist()
+        for st, b in zip(self._s, blocks):
+            st[P0:] = b
 
     def _interval_ok(self, t0, t1, T1, T0):
         return (T0 is not None and T1 is not None and t1 - t0 <= self.max_gap
@@ -397,8 +525,10 @@ class LineFilter:
 
     def _drop_unseen(self, t):
         keep = [t - tl <= self.id_timeout for tl in self._t]
-        for name in ('_ids', '_s', '_t', '_pose', '_pend'):
+        for name in ('_ids', '_s', '_t', '_valid'):
             setattr(self, name, [x for x, k in zip(getattr(self, name), keep) if k])
+        idx = np.flatnonzero(np.repeat(keep, 4))
+        self._C = self._C[np.ix_(idx, idx)]
 
 
 def nees(Q, c, P, d_true, l_true, h_true):

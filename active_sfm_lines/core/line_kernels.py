@@ -48,12 +48,15 @@ def basis_from(h, ref):
     raise ValueError('h has no orthogonal reference')       # pragma: no cover
 
 
-def propagate(s, R, tau, factors):
+def propagate(s, R, tau, factors, marginal=True):
     """Carry state ``s`` (in place) into camera B at pose (R, t) of A; tau = R^T t.
 
     R: row-major 9-tuple; ``factors``: iterable of (var, (m_rho, m_omega) 6-tuple) rank-one
-    terms of the pose-noise covariance. Returns False (state unchanged) if the line passes
-    through camera B's centre.
+    terms of the pose-noise covariance. Returns (F, gs): F = d(delta_B)/d(delta_A) as four
+    rows, gs the column G m_j of each factor (4-tuples, in the order of ``factors``) -- what
+    the cross-covariances of lines seen by the same camera need -- or None (state unchanged)
+    if the line passes through camera B's centre. Without ``marginal`` the state's own P is
+    left as it was (the caller carries a joint covariance).
     """
     r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
     c1, c2 = s[9], s[10]
@@ -70,7 +73,7 @@ def propagate(s, R, tau, factors):
          hh[2] - (t0 * dB[1] - t1 * dB[0]))
     lam = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
     if not lam >= N_MIN:
-        return False
+        return None
     il = 1.0 / lam
     hB = (n[0] * il, n[1] * il, n[2] * il)
     k = hB[0] * b1h[0] + hB[1] * b1h[1] + hB[2] * b1h[2]
@@ -103,6 +106,10 @@ def propagate(s, R, tau, factors):
     F = (tuple(-a * il for a in dn[1]), tuple(a * il for a in dn[0]),
          tuple((p - cB1 * q) * il for p, q in zip(dd[0], dn[2])),
          tuple((p - cB2 * q) * il for p, q in zip(dd[1], dn[2])))
+    if not marginal:
+        gs = _noise_columns(factors, b1B, b2B, hB, dB, cB1, cB2, il)
+        s[0:11] = (*hB, *b1B, *b2B, cB1, cB2)
+        return F, gs
     # F P F^T on the upper triangle (P symmetric)
     p00, p01, p02, p03, _, p11, p12, p13, _, _, p22, p23, _, _, _, p33 = s[P0:P0 + 16]
     A = []
@@ -123,38 +130,46 @@ def propagate(s, R, tau, factors):
     q22 = e0 * f20 + e1 * f21 + e2 * f22 + e3 * f23
     q23 = e0 * f30 + e1 * f31 + e2 * f32 + e3 * f33
     q33 = g0 * f30 + g1 * f31 + g2 * f32 + g3 * f33
-    if factors:
-        y1 = (b1B[1] * dB[2] - b1B[2] * dB[1], b1B[2] * dB[0] - b1B[0] * dB[2],
-              b1B[0] * dB[1] - b1B[1] * dB[0])
-        y2 = (b2B[1] * dB[2] - b2B[2] * dB[1], b2B[2] * dB[0] - b2B[0] * dB[2],
-              b2B[0] * dB[1] - b2B[1] * dB[0])
-        yh = (hB[1] * dB[2] - hB[2] * dB[1], hB[2] * dB[0] - hB[0] * dB[2],
-              hB[0] * dB[1] - hB[1] * dB[0])
-        for var, (mr0, mr1, mr2, mw0, mw1, mw2) in factors:
-            e1 = y1[0] * mr0 + y1[1] * mr1 + y1[2] * mr2
-            e2 = y2[0] * mr0 + y2[1] * mr1 + y2[2] * mr2
-            eh = yh[0] * mr0 + yh[1] * mr1 + yh[2] * mr2
-            w1 = y1[0] * mw0 + y1[1] * mw1 + y1[2] * mw2
-            w2 = y2[0] * mw0 + y2[1] * mw1 + y2[2] * mw2
-            g0 = -e2 * il - (b1B[0] * mw0 + b1B[1] * mw1 + b1B[2] * mw2)
-            g1 = e1 * il - (b2B[0] * mw0 + b2B[1] * mw1 + b2B[2] * mw2)
-            g2 = (w1 - cB1 * eh) * il
-            g3 = (w2 - cB2 * eh) * il
-            v0, v1, v2, v3 = var * g0, var * g1, var * g2, var * g3
-            q00 += v0 * g0
-            q01 += v0 * g1
-            q02 += v0 * g2
-            q03 += v0 * g3
-            q11 += v1 * g1
-            q12 += v1 * g2
-            q13 += v1 * g3
-            q22 += v2 * g2
-            q23 += v2 * g3
-            q33 += v3 * g3
+    gs = _noise_columns(factors, b1B, b2B, hB, dB, cB1, cB2, il)
+    for (var, _), (g0, g1, g2, g3) in zip(factors, gs):
+        v0, v1, v2, v3 = var * g0, var * g1, var * g2, var * g3
+        q00 += v0 * g0
+        q01 += v0 * g1
+        q02 += v0 * g2
+        q03 += v0 * g3
+        q11 += v1 * g1
+        q12 += v1 * g2
+        q13 += v1 * g3
+        q22 += v2 * g2
+        q23 += v2 * g3
+        q33 += v3 * g3
     Pn = (q00, q01, q02, q03, q01, q11, q12, q13, q02, q12, q22, q23, q03, q13, q23, q33)
     s[0:11] = (*hB, *b1B, *b2B, cB1, cB2)
     s[P0:P0 + 16] = Pn
-    return True
+    return F, gs
+
+
+def _noise_columns(factors, b1B, b2B, hB, dB, cB1, cB2, il):
+    """G m_j of each pose-noise factor (var_j, m_j): the rows given in the module docstring."""
+    if not factors:
+        return []
+    y1 = (b1B[1] * dB[2] - b1B[2] * dB[1], b1B[2] * dB[0] - b1B[0] * dB[2],
+          b1B[0] * dB[1] - b1B[1] * dB[0])
+    y2 = (b2B[1] * dB[2] - b2B[2] * dB[1], b2B[2] * dB[0] - b2B[0] * dB[2],
+          b2B[0] * dB[1] - b2B[1] * dB[0])
+    yh = (hB[1] * dB[2] - hB[2] * dB[1], hB[2] * dB[0] - hB[0] * dB[2],
+          hB[0] * dB[1] - hB[1] * dB[0])
+    gs = []
+    for _, (mr0, mr1, mr2, mw0, mw1, mw2) in factors:
+        e1 = y1[0] * mr0 + y1[1] * mr1 + y1[2] * mr2
+        e2 = y2[0] * mr0 + y2[1] * mr1 + y2[2] * mr2
+        eh = yh[0] * mr0 + yh[1] * mr1 + yh[2] * mr2
+        w1 = y1[0] * mw0 + y1[1] * mw1 + y1[2] * mw2
+        w2 = y2[0] * mw0 + y2[1] * mw1 + y2[2] * mw2
+        gs.append((-e2 * il - (b1B[0] * mw0 + b1B[1] * mw1 + b1B[2] * mw2),
+                   e1 * il - (b2B[0] * mw0 + b2B[1] * mw1 + b2B[2] * mw2),
+                   (w1 - cB1 * eh) * il, (w2 - cB2 * eh) * il))
+    return gs
 
 
 def update(s, hm, var_h):
@@ -163,14 +178,7 @@ def update(s, hm, var_h):
     Returns (innovation angle (rad), normalised innovation squared). The measurement noise is
     var_h I_2 on the tangent residual.
     """
-    m0, m1, m2 = hm
-    mu1 = s[0] * m0 + s[1] * m1 + s[2] * m2
-    mu2 = s[3] * m0 + s[4] * m1 + s[5] * m2
-    mu3 = s[6] * m0 + s[7] * m1 + s[8] * m2
-    if mu1 < 0:
-        a, ra, rb = -mu1, -mu2, -mu3
-    else:
-        a, ra, rb = mu1, mu2, mu3
+    a, ra, rb = measure(s, hm)
     P = s[P0:P0 + 16]
     # W = P H^T = a [P[:, 1], -P[:, 0]]
     W = [(a * P[4 * i + 1], -a * P[4 * i]) for i in range(4)]
@@ -188,7 +196,33 @@ def update(s, hm, var_h):
         for j in range(i, 4):
             v = P[4 * i + j] - 0.5 * (k0 * W[j][0] + k1 * W[j][1] + K[j][0] * w0 + K[j][1] * w1)
             P[4 * i + j] = P[4 * j + i] = v
-    # retract: Q <- Q Exp([0, dl0, dl1]), c <- c + dl[2:]
+    s[P0:P0 + 16] = P
+    retract(s, dl)
+    nis = ra * (i00 * ra + i01 * rb) + rb * (i10 * ra + i11 * rb)
+    return math.atan2(math.hypot(ra, rb), a), nis
+
+
+def measure(s, hm):
+    """Residual of a measured unit normal hm against state ``s``: (a, ra, rb).
+
+    (ra, rb) = sign * (b1^T hm, b2^T hm) and a = |h^T hm|: the measurement Jacobian of the
+    chart is H = a [[0, 1, 0, 0], [-1, 0, 0, 0]] and the Kalman step delta = K (ra, rb), as
+    in :func:`update`.
+    """
+    m0, m1, m2 = hm
+    mu1 = s[0] * m0 + s[1] * m1 + s[2] * m2
+    mu2 = s[3] * m0 + s[4] * m1 + s[5] * m2
+    mu3 = s[6] * m0 + s[7] * m1 + s[8] * m2
+    if mu1 < 0:
+        return -mu1, -mu2, -mu3
+    return mu1, mu2, mu3
+
+
+def retract(s, dl):
+    """Apply a chart increment dl (4 floats) to state ``s`` in place (its P untouched).
+
+    Q <- Q Exp([0, dl0, dl1]), c <- c + dl[2:] (:func:`line_model.retract`).
+    """
     d0, d1 = dl[0], dl[1]
     th2 = d0 * d0 + d1 * d1
     if th2 < 1e-16:
@@ -205,9 +239,6 @@ def update(s, hm, var_h):
               + [E02 * h[i] + E12 * b1[i] + E22 * b2[i] for i in range(3)])
     s[9] += dl[2]
     s[10] += dl[3]
-    s[P0:P0 + 16] = P
-    nis = ra * (i00 * ra + i01 * rb) + rb * (i10 * ra + i11 * rb)
-    return math.atan2(math.hypot(ra, rb), a), nis
 
 
 def finite(s):
