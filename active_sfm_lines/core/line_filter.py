@@ -76,6 +76,19 @@ from .dead_reckoning import DeadReckoner, _mtv, relative
 from .extrinsic import Extrinsic
 from .geometry import check_finite
 
+_Z4 = (0.0,) * 4
+_Z44 = (_Z4,) * 4
+_BLOCKS = {}
+
+
+def _block_diagonal(n):
+    """Index of the entries of n 4x4 diagonal blocks of a (4n, 4n) array, block-major."""
+    if n not in _BLOCKS:
+        b, i, j = np.meshgrid(np.arange(n), np.arange(4), np.arange(4), indexing='ij')
+        _BLOCKS[n] = ((4 * b + i).reshape(n, 4, 4), (4 * b + j).reshape(n, 4, 4))
+    return _BLOCKS[n]
+
+
 #: Default prior std of chi (1/m) times initial_depth: an almost flat prior (see the module
 #: docstring).
 PRIOR_CHI_SCALE = 10.0
@@ -351,6 +364,8 @@ class LineFilter:
             for j, r in enumerate(rows):
                 self._set_row(r, self._start(hl[j]))
                 reset[j] = True
+        if self.n_lines > 1:
+            self._mirror()
         return rows, new, reset, innovation, nis
 
     def _append(self, i, state, t):
@@ -403,23 +418,22 @@ class LineFilter:
             else:
                 self._C = np.reshape(st[P0:], (4, 4))
             return
-        n = 4 * self.n_lines
-        F = np.zeros((n, n))
-        G = np.zeros((self.n_lines, 4, len(factors)))
+        N = self.n_lines
+        Fl = [_Z44] * N
+        Gl = [[_Z4] * len(factors)] * N
         for r in rows:
             j = lk.propagate(self._s[r], R, tau, factors, marginal=False)
             if j is None:                # through the camera centre: F_r = 0 clears it
                 self._valid[r] = False
             else:
-                F[4 * r:4 * r + 4, 4 * r:4 * r + 4] = j[0]
-                if factors:
-                    G[r] = np.transpose(j[1])
-        G = G.reshape(n, -1)
+                Fl[r], Gl[r] = j
+        F = np.zeros((4 * N, 4 * N))
+        F[_block_diagonal(N)] = Fl
         C = F @ self._C @ F.T
         if factors:
+            G = np.reshape(Gl, (N, -1, 4)).transpose(0, 2, 1).reshape(4 * N, -1)
             C += (G * [v for v, _ in factors]) @ G.T
-        self._C = 0.5 * (C + C.T)
-        self._mirror()
+        self._C = C
 
     def _update(self, rows, hl):
         """Joint Kalman update of all rows with the normals hl of ``rows``.
@@ -447,7 +461,8 @@ class LineFilter:
         coef[1::2] = -coef[0::2]
         r = np.array([x for _, ra, rb in res for x in (ra, rb)])
         W = self._C[:, sel] * coef                      # C H^T, H = coef e_sel^T
-        S = W[sel] * coef[:, None] + var_h * np.eye(2 * m)
+        S = W[sel] * coef[:, None]
+        S.flat[::2 * m + 1] += var_h
         try:
             K = np.linalg.solve(S, W.T).T
         except np.linalg.LinAlgError:
@@ -461,7 +476,6 @@ class LineFilter:
         for k, v in enumerate(self._valid):
             if v:
                 lk.retract(self._s[k], dl[k])
-        self._mirror()
         nis = []
         for j in range(m):
             s00, s01, s11 = S[2 * j, 2 * j], S[2 * j, 2 * j + 1], S[2 * j + 1, 2 * j + 1]
