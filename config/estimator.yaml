@@ -6,8 +6,8 @@
 estimator:
   ros__parameters:
     # estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule below)
-    # or 'filter' (the per-line EKF of docs/line_filter.md); both run on every message, so a
-    # change at run time takes effect on the next estimate [one of observer, filter]
+    # or 'filter' (the EKF of all lines of docs/line_filter.md); both run on every message,
+    # so a change at run time takes effect on the next estimate [one of observer, filter]
     method: observer
     # observer gain alpha of eq. (obs_z) of a line not yet informed [0.001 .. 1e6]
     # with the schedule below it decays as the line accumulates information (I = int

@@ -95,7 +95,7 @@ PRIOR_CHI_SCALE = 10.0
 
 
 class LineFilter:
-    """Bank of per-line EKFs fed with stamped odometry and normals (see the module docstring)."""
+    """EKF of the tracked lines fed with odometry and normals (see the module docstring)."""
 
     def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
                  prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,

@@ -138,7 +138,7 @@ TIME_GATE = (
 ESTIMATOR_CORE = (
     Param('method', _arg(MethodEstimator, 'method'),
           "estimates published: 'observer' (the paper's eq. (obs_z) with the gain schedule "
-          "below) or 'filter' (the per-line EKF of docs/line_filter.md); both run on every "
+          "below) or 'filter' (the EKF of all lines of docs/line_filter.md); both run on every "
           'message, so a change at run time takes effect on the next estimate',
           choices=METHODS),
     Param('alpha', _arg(Estimator, 'alpha'),
