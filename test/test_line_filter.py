@@ -328,8 +328,12 @@ def _filter(run, params):
     _, ids, d, l, h = run.truth[-1]
     assert out['ids'].tolist() == ids.tolist()
     rows = [f._ids.index(int(i)) for i in ids]
+    Qt, ct = lm.from_line(d, l, h)
+    e = lm.local(f.Q[rows], f.c[rows], Qt, ct).ravel()         # all lines' chart errors
+    idx = (4 * np.array(rows)[:, None] + np.arange(4)).ravel()
     return (line_error(d, l, h, out['d'], out['l'], out['h']),
-            nees(f.Q[rows], f.c[rows], f.P[rows], d, l, h))
+            nees(f.Q[rows], f.c[rows], f.P[rows], d, l, h),
+            e @ np.linalg.solve(f.C[np.ix_(idx, idx)], e))
 
 
 def _batch(run):
@@ -384,14 +388,15 @@ def test_noise_free_filter_with_default_parameters_within_3x_of_batch_and_5e_4(n
 def noisy():
     out = {}
     for bag in BAGS:
-        E, B, N = [], [], []
+        E, B, N, J = [], [], [], []
         for seed in range(10):
             run = passive_run(bag, seed=seed, odom_noise=0.02, normal_noise=5e-4)
-            e, ne = _filter(run, DEFAULT)
+            e, ne, nj = _filter(run, DEFAULT)
             E.append(e)
             N.append(ne)
+            J.append(nj)
             B.append(_batch(run))
-        out[bag] = (np.array(E), np.array(B), np.array(N))
+        out[bag] = (np.array(E), np.array(B), np.array(N), np.array(J))
     return out
 
 
@@ -401,22 +406,28 @@ def test_noisy_filter_median_within_1p5x_of_batch_median(noisy):
     One filter per line gave 1.60 (arc id 2) and 1.86 (rotation id 0): the joint covariance
     is what meets it.
     """
-    for bag, (E, B, _) in noisy.items():
+    for bag, (E, B, _, _) in noisy.items():
         assert np.all(np.median(E, 0) <= 1.5 * np.median(B, 0)), bag
 
 
 def test_noisy_filter_within_1p5x_of_batch_per_seed_median_and_rms(noisy):
-    for bag, (E, B, _) in noisy.items():
+    for bag, (E, B, _, _) in noisy.items():
         assert np.all(np.median(E / B, 0) <= 1.5), (bag, np.median(E / B, 0))
         assert np.all(np.sqrt(np.mean(E ** 2, 0)) <= 1.5 * np.sqrt(np.mean(B ** 2, 0))), bag
 
 
 def test_noisy_nees_is_honest(noisy):
-    """NEES at the final stamp over 4 bags x 10 runs x 3 lines: mean within [0.5, 2] x 4."""
+    """NEES at the final stamp over 4 bags x 10 runs x 3 lines: mean within [0.5, 2] x 4.
+
+    And the joint covariance as a whole: the NEES of all three lines' 12 chart errors with C
+    (cross-covariances included) averages within [0.5, 2] x 12 per bag (measured 11.4 on the
+    rotation in place and 13.1 on the arc, where the lines' own blocks alone give 9.3 and 13.0).
+    """
     N = np.concatenate([v[2].ravel() for v in noisy.values()])
     assert 2.0 <= N.mean() <= 8.0, N.mean()
-    for bag, (_, _, n) in noisy.items():
+    for bag, (_, _, n, j) in noisy.items():
         assert 2.0 <= n.mean() <= 8.0, (bag, n.mean())
+        assert 6.0 <= j.mean() <= 24.0, (bag, j.mean())
 
 
 def test_rotation_about_the_camera_centre_keeps_the_prior_uncertainty():
