@@ -43,6 +43,14 @@ estimator:
     # filter: a line is reported converged when its largest std (chart coordinates: rad, 1/m)
     # is at most this [1e-9 .. 10]
     converged_std: 0.01
+    # filter: reject a line's normal whose normalised innovation squared (2 dof) exceeds this
+    # and whose innovation angle exceeds gate_angle, so that an outlier does not pull the
+    # lines correlated with it; 3 rejections in a row restart the line (0 = no gate) [0 ..
+    # 1e6]
+    gate_nis: 30.0
+    # filter: innovation angle (rad) below which a normal is never rejected by the gate
+    # (guards against a noise_h set too small) [0 .. 3.15]
+    gate_angle: 0.01
     # longest RK4 sub-step (s) [0.0001 .. 0.1, read-only]
     max_substep: 0.034
     # low-pass time constant (s) on odometry twists, 0 = off [0 .. 5, read-only]

@@ -442,3 +442,55 @@ def test_rotation_about_the_camera_centre_keeps_the_prior_uncertainty():
     assert np.all(np.isfinite(o['cov'])) and np.all(o['std_max'] > 0.5 * f.prior_chi)
     _, _, d, l, h = run.truth[-1]
     assert np.all(np.arccos(np.minimum(1, np.abs(np.sum(o['h'] * h, -1)))) < 3e-3)
+
+
+def _with_jump(run, f, t0=6.0, t1=7.0):
+    """Feed a run in which line 0's tracker follows line 1's edge from t0 to t1."""
+    outs = []
+    for kind, i in run.events:
+        if kind == 'odom':
+            f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+        else:
+            t, ids, h = run.normals[i]
+            if t0 <= t <= t1:
+                h = h.copy()
+                h[0] = h[1]
+            outs.append((i, f.add_normals(t, ids, h)))
+    return outs
+
+
+def test_the_gate_keeps_an_outlier_from_pulling_the_correlated_lines():
+    """Line 0's normals are line 1's for 1 s: the gate rejects them and restarts line 0.
+
+    Rotation in place (lines correlated by the yaw error), seeds 0..2: without the gate
+    (gate_nis 0) the other two lines reach errors of 0.18 to 0.39 during the jump; with it
+    they stay where one filter per line has them (below 0.1), and line 0, restarted once the
+    jump is over, ends below 0.03.
+    """
+    worst = {}
+    for gate in (30.0, 0.0):
+        worst[gate] = 0.0
+        for seed in range(3):
+            run = passive_run('rotation', seed=seed, odom_noise=0.02, normal_noise=5e-4)
+            outs = _with_jump(run, LineFilter(run.extrinsic, gate_nis=gate))
+            for i, o in outs:
+                t, _, d, l, h = run.truth[i]
+                e = line_error(d, l, h, o['d'], o['l'], o['h'])
+                if 6.0 <= t <= 7.2:
+                    worst[gate] = max(worst[gate], e[1:].max())
+            if gate:
+                assert any(o['rejected'][0] for _, o in outs)
+                assert any(o['reset'][0] for i, o in outs if run.truth[i][0] > 7.0)
+                assert not any(o['rejected'][1:].any() or o['reset'][1:].any() for _, o in outs)
+                assert e[0] < 0.03 and np.all(e < 0.05), (seed, e)
+    assert worst[30.0] < 0.1 < worst[0.0], worst
+
+
+def test_the_gate_leaves_noisy_data_alone():
+    """Seeds 0..4 of the four bags with the model's noise: no normal rejected."""
+    for bag in BAGS:
+        for seed in range(5):
+            run = passive_run(bag, duration=6.0, seed=seed, odom_noise=0.02,
+                              normal_noise=5e-4)
+            outs = run.feed(LineFilter(run.extrinsic))
+            assert not any(o['rejected'].any() for o in outs), (bag, seed)

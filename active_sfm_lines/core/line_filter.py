@@ -38,6 +38,14 @@ Model
   passive bags it held the noise-free estimates up to 11x (rotation) and 3x (creep) away from
   the batch's even with exact odometry (noise_twist 0); with the flat prior and noise_twist 0
   the filter reproduces the batch on every line of every bag (ratios 0.96 to 1.00).
+* Gate: the correlations that let one line's normal correct the others also let an outlier
+  (the tracker jumping to another edge, a wrong id) corrupt them. A measured line whose
+  normalised innovation squared (2 dof, from its own predicted innovation covariance)
+  exceeds ``gate_nis`` (default 30: probability 3e-7 per message when the model holds) and
+  whose innovation angle exceeds ``gate_angle`` (default 0.01 rad, 20 times the default
+  noise_h, so that a noise_h set too small does not reject good data) is left out of the
+  update (``rejected``); after :data:`GATE_RESTART` rejections in a row the line is
+  restarted from its normal (flagged ``reset``): its track follows another line now.
 * Chart updates: one joint update per message, delta = K r for every line (the measured
   lines' residuals r stacked), (Q, c) <- retract(Q, c, delta), C <- C - K S K^T. The
   reported covariance of a line (``cov``, ``P``) is its diagonal block of C.
@@ -89,6 +97,9 @@ def _block_diagonal(n):
     return _BLOCKS[n]
 
 
+#: Consecutive normals of a line rejected by the gate after which the line is restarted.
+GATE_RESTART = 3
+
 #: Default prior std of chi (1/m) times initial_depth: an almost flat prior (see the module
 #: docstring).
 PRIOR_CHI_SCALE = 10.0
@@ -99,17 +110,19 @@ class LineFilter:
 
     def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
                  prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
-                 buffer_duration=5.0, converged_std=0.01):
+                 buffer_duration=5.0, converged_std=0.01, gate_nis=30.0, gate_angle=0.01):
         """Create an empty filter; parameters as in the module docstring and :meth:`set_params`."""
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.reckoner = DeadReckoner(self.extrinsic, buffer_duration)
         self.set_params(noise_h=noise_h, noise_twist=noise_twist, initial_depth=initial_depth,
                         prior_chi=prior_chi, id_timeout=id_timeout, max_gap=max_gap,
-                        odom_hold=odom_hold, converged_std=converged_std)
+                        odom_hold=odom_hold, converged_std=converged_std, gate_nis=gate_nis,
+                        gate_angle=gate_angle)
         self._ids = []          # id of each row
         self._s = []            # per row: line_kernels state (chart and its marginal P)
         self._t = []            # stamp at which each row was last measured
         self._valid = []        # per row: its chart is in the camera frame at self._tj
+        self._rej = []          # per row: consecutive normals rejected by the gate
         self._C = np.zeros((0, 0))   # joint covariance of every row's chart (4N, 4N)
         self._tj = None         # stamp of the rows' common camera frame
         self._Tj = None         # dead-reckoned camera pose at _tj (R9, p3), or None
@@ -124,13 +137,14 @@ class LineFilter:
         For time that went back (see :mod:`.timegate`), as :meth:`Estimator.reset`.
         """
         self.reckoner = DeadReckoner(self.extrinsic, self.reckoner.duration)
-        self._ids, self._s, self._t, self._valid = [], [], [], []
+        self._ids, self._s, self._t, self._valid, self._rej = [], [], [], [], []
         self._C = np.zeros((0, 0))
         self._tj = self._Tj = self._held = None
         self.t_normals = None
 
     def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
-                   id_timeout=None, max_gap=None, odom_hold=None, converged_std=None):
+                   id_timeout=None, max_gap=None, odom_hold=None, converged_std=None,
+                   gate_nis=None, gate_angle=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
 
         ``noise_h`` (rad, > 0): std of the normals per tangent axis; ``noise_twist`` (>= 0):
@@ -138,12 +152,16 @@ class LineFilter:
         ``prior_chi`` (1/m, > 0; default PRIOR_CHI_SCALE / initial_depth, following it until
         set);
         ``id_timeout``, ``max_gap`` (s, > 0); ``odom_hold`` (s, >= 0); ``converged_std``
-        (> 0): a line is reported converged when std_max is at most this. New values apply
-        from the next message on (priors: to lines started or reset after the change).
+        (> 0): a line is reported converged when std_max is at most this; ``gate_nis``
+        (>= 0, 0 = no gate) and ``gate_angle`` (rad, >= 0): a normal whose NIS exceeds
+        gate_nis and whose innovation angle exceeds gate_angle is rejected (see the module
+        docstring). New values apply from the next message on (priors: to lines started or
+        reset after the change).
         """
         pos = {'noise_h': noise_h, 'initial_depth': initial_depth, 'prior_chi': prior_chi,
                'id_timeout': id_timeout, 'max_gap': max_gap, 'converged_std': converged_std}
-        nonneg = {'noise_twist': noise_twist, 'odom_hold': odom_hold}
+        nonneg = {'noise_twist': noise_twist, 'odom_hold': odom_hold, 'gate_nis': gate_nis,
+                  'gate_angle': gate_angle}
         for name, v in pos.items():
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {v}')
@@ -205,12 +223,12 @@ class LineFilter:
 
     def _snapshot(self):
         return ([list(x) for x in self._s], list(self._ids), list(self._t), list(self._valid),
-                self._C.copy(), self._tj, self._Tj)
+                list(self._rej), self._C.copy(), self._tj, self._Tj)
 
     def _redo(self):
         """Restore the state before the first held message and process the held ones again."""
-        (S, ids, ts, valid, C, self._tj, self._Tj), msgs = self._held
-        self._s, self._ids, self._t, self._valid, self._C = S, ids, ts, valid, C
+        (S, ids, ts, valid, rej, C, self._tj, self._Tj), msgs = self._held
+        self._s, self._ids, self._t, self._valid, self._rej, self._C = S, ids, ts, valid, rej, C
         self._held = None
         n_resets = self.resets                   # counted when the messages came
         for t, idl, hl in msgs:
@@ -273,11 +291,12 @@ class LineFilter:
         cov^-1 (ascending), ``sigma_l`` (N,) the std of the depth l (m, first order),
         ``innovation`` (N,) the angle (rad) between the measured and the predicted normal,
         ``nis`` (N,) the normalised innovation squared (chi-square with 2 dof when the model
-        holds), ``new`` and ``reset`` (N,) bool, and for the estimator's status the keys the
-        observer bank also returns: ``sigma2`` (N, 2) the eigenvalues of Omega Omega^T at t,
-        ``converged`` (std_max <= converged_std) and ``failed`` (always False: a failing
-        line is restarted and flagged in ``reset``). Raises ValueError (state unchanged) for a
-        stamp that is not newer than the previous message and for non-finite, non-unit or
+        holds), ``new``, ``reset`` and ``rejected`` (by the gate) (N,) bool, and for the
+        estimator's status the keys the observer bank also returns: ``sigma2`` (N, 2) the
+        eigenvalues of Omega Omega^T at t, ``converged`` (std_max <= converged_std) and
+        ``failed`` (always False: a failing line is restarted and flagged in ``reset``).
+        Raises ValueError (state unchanged) for a stamp that is not newer than the previous
+        message and for non-finite, non-unit or
         duplicate input.
         """
         t = float(check_finite('normals stamp', t))
@@ -307,10 +326,11 @@ class LineFilter:
         self.t_normals = t
         T1 = self._pose_at(t)
         self._hold(t, idl, hl, T1)
-        rows, new, reset, innovation, nis = self._process(t, idl, hl, T1)
+        rows, new, reset, innovation, nis, rejected = self._process(t, idl, hl, T1)
         out = self.estimates(rows, hl)
         out.update(ids=ids.astype(np.uint32), innovation=np.array(innovation),
                    nis=np.array(nis), new=np.array(new, bool), reset=np.array(reset, bool),
+                   rejected=np.array(rejected, bool),
                    converged=out['std_max'] <= self.converged_std,
                    failed=np.zeros(len(idl), bool), sigma2=self._sigma2(t, out['h']))
         return out
@@ -351,13 +371,33 @@ class LineFilter:
                 reset[j] = True
                 self.resets += 1
             self._t[rows[j]] = t
-        upd = [j for j in range(len(idl)) if not new[j]]     # a new line's prior is its normal
         innovation, nis = [0.0] * len(idl), [0.0] * len(idl)
-        failed = False
-        if upd:
-            inn, ns, failed = self._update([rows[j] for j in upd], [hl[j] for j in upd])
-            for j, a, b in zip(upd, inn, ns):
-                innovation[j], nis[j] = a, b
+        rejected = [False] * len(idl)
+        upd = []
+        var_h = self.noise_h ** 2
+        for j, r in enumerate(rows):
+            if new[j]:                   # a new line's prior is its normal
+                continue
+            res = lk.measure(self._s[r], hl[j])
+            a, ra, rb = res
+            k = 4 * r                    # S = H C_rr H^T + var_h I, H = a [e_1, -e_0]^T
+            c00, c01, c11 = self._C[k, k], self._C[k, k + 1], self._C[k + 1, k + 1]
+            s00, s01, s11 = a * a * c11 + var_h, -a * a * c01, a * a * c00 + var_h
+            innovation[j] = math.atan2(math.hypot(ra, rb), a)
+            det = s00 * s11 - s01 * s01
+            nis[j] = (s11 * ra * ra - 2.0 * s01 * ra * rb + s00 * rb * rb) / det
+            if (not reset[j] and self.gate_nis > 0 and nis[j] > self.gate_nis
+                    and innovation[j] > self.gate_angle):
+                rejected[j] = True       # an outlier: it would pull every correlated line
+                self._rej[r] += 1
+                if self._rej[r] >= GATE_RESTART:     # the track now follows another line
+                    self._set_row(r, self._restart(self._s[r], hl[j]))
+                    reset[j] = True
+                    self.resets += 1
+                continue
+            self._rej[r] = 0
+            upd.append((r, res, hl[j]))
+        failed = bool(upd) and self._update(upd)
         if failed:                       # never NaN downstream: restart what was measured
             self._C[:] = 0.0
             self._valid = [False] * len(self._ids)
@@ -366,7 +406,7 @@ class LineFilter:
                 reset[j] = True
         if self.n_lines > 1:
             self._mirror()
-        return rows, new, reset, innovation, nis
+        return rows, new, reset, innovation, nis, rejected
 
     def _append(self, i, state, t):
         r = len(self._ids)
@@ -374,6 +414,7 @@ class LineFilter:
         self._s.append(state)
         self._t.append(t)
         self._valid.append(True)
+        self._rej.append(0)
         C = np.zeros((4 * r + 4, 4 * r + 4))
         C[:4 * r, :4 * r] = self._C
         self._C = C
@@ -384,6 +425,7 @@ class LineFilter:
         """Row r becomes ``state`` (chart and P), uncorrelated with the other rows."""
         self._s[r] = state
         self._valid[r] = True
+        self._rej[r] = 0
         k = 4 * r
         self._C[k:k + 4, :] = 0.0
         self._C[:, k:k + 4] = 0.0
@@ -435,54 +477,46 @@ class LineFilter:
             C += (G * [v for v, _ in factors]) @ G.T
         self._C = C
 
-    def _update(self, rows, hl):
-        """Joint Kalman update of all rows with the normals hl of ``rows``.
+    def _update(self, upd):
+        """Joint Kalman update of all rows with the measured normals upd [(row, measure, h)].
 
-        Returns (innovation angles, NIS, failed), NIS from each line's own innovation
-        covariance; ``failed`` if the update is not finite (nothing applied).
+        Returns True if the update is not finite (then nothing is applied).
         """
-        m = len(rows)
-        res = [lk.measure(self._s[r], hm) for r, hm in zip(rows, hl)]
-        innovation = [math.atan2(math.hypot(ra, rb), a) for a, ra, rb in res]
+        m = len(upd)
         var_h = self.noise_h ** 2
         if self.n_lines == 1:            # the scalar kernel (the same formulas)
             s = self._s[0][:P0] + self._C.ravel().tolist()
-            _, ns = lk.update(s, hl[0], var_h)
+            lk.update(s, upd[0][2], var_h)
             if not lk.finite(s):
-                return innovation, [0.0], True
+                return True
             self._s[0] = s
             self._C[:] = np.reshape(s[P0:], (4, 4))
-            return innovation, [ns], False
+            return False
+        rows = np.array([r for r, _, _ in upd])
         sel = np.empty(2 * m, np.int64)
-        sel[0::2] = 4 * np.array(rows) + 1
-        sel[1::2] = 4 * np.array(rows)
+        sel[0::2] = 4 * rows + 1
+        sel[1::2] = 4 * rows
         coef = np.empty(2 * m)
-        coef[0::2] = [a for a, _, _ in res]
+        coef[0::2] = [res[0] for _, res, _ in upd]
         coef[1::2] = -coef[0::2]
-        r = np.array([x for _, ra, rb in res for x in (ra, rb)])
+        r = np.array([x for _, (_, ra, rb), _ in upd for x in (ra, rb)])
         W = self._C[:, sel] * coef                      # C H^T, H = coef e_sel^T
         S = W[sel] * coef[:, None]
         S.flat[::2 * m + 1] += var_h
         try:
             K = np.linalg.solve(S, W.T).T
         except np.linalg.LinAlgError:
-            return innovation, [0.0] * m, True
+            return True
         delta = K @ r
         C = self._C - K @ W.T
         if not math.isfinite(delta.sum() + C.sum()):
-            return innovation, [0.0] * m, True
+            return True
         self._C = 0.5 * (C + C.T)
         dl = delta.reshape(-1, 4).tolist()
         for k, v in enumerate(self._valid):
             if v:
                 lk.retract(self._s[k], dl[k])
-        nis = []
-        for j in range(m):
-            s00, s01, s11 = S[2 * j, 2 * j], S[2 * j, 2 * j + 1], S[2 * j + 1, 2 * j + 1]
-            ra, rb = r[2 * j], r[2 * j + 1]
-            nis.append((s11 * ra * ra - 2.0 * s01 * ra * rb + s00 * rb * rb)
-                       / (s00 * s11 - s01 * s01))
-        return innovation, nis, False
+        return False
 
     def _mirror(self):
         """Copy the joint covariance's diagonal blocks into the rows' states (marginal P)."""
@@ -539,7 +573,7 @@ class LineFilter:
 
     def _drop_unseen(self, t):
         keep = [t - tl <= self.id_timeout for tl in self._t]
-        for name in ('_ids', '_s', '_t', '_valid'):
+        for name in ('_ids', '_s', '_t', '_valid', '_rej'):
             setattr(self, name, [x for x, k in zip(getattr(self, name), keep) if k])
         idx = np.flatnonzero(np.repeat(keep, 4))
         self._C = self._C[np.ix_(idx, idx)]

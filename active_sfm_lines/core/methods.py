@@ -2,11 +2,12 @@
 
 :class:`MethodEstimator` feeds every odometry and normals message to both
 :class:`estimator.Estimator` (the paper's observer, eq. obs_z) and
-:class:`line_filter.LineFilter` (the per-line EKF of issue 11), and returns the result of the
+:class:`line_filter.LineFilter` (the EKF of all lines, issue 11), and returns the result of the
 one ``method`` names. Both are always warm, so switching ``method`` at run time (like
 ``alpha``) hands over to an estimator that has seen the same data: the next estimate comes
 from the other core, with no transient. The price is running both (bench/bench_filter.py:
-the filter costs about 50 us per line per normals message, the observer about as much).
+the filter costs about 50 us per line per normals message with one EKF per line, about 1.4
+times that with the joint covariance; the observer about 50 us).
 
 The result has the layout both cores share (``ids``, ``d``, ``l``, ``h``, ``chi``,
 ``innovation``, ``sigma2``, ``new``, ``reset``, ``converged``, ``failed``) plus, whatever the
@@ -36,7 +37,7 @@ METHODS = ('observer', 'filter')
 #: Parameters given to both cores.
 SHARED = ('initial_depth', 'id_timeout', 'max_gap', 'odom_hold')
 #: Parameters of the filter alone (set_params of LineFilter).
-FILTER_ONLY = ('noise_h', 'noise_twist', 'converged_std')
+FILTER_ONLY = ('noise_h', 'noise_twist', 'converged_std', 'gate_nis', 'gate_angle')
 _FD = {k: p.default for k, p in inspect.signature(LineFilter).parameters.items()}
 
 
@@ -45,10 +46,12 @@ class MethodEstimator:
 
     def __init__(self, extrinsic=None, method='observer', noise_h=_FD['noise_h'],
                  noise_twist=_FD['noise_twist'], converged_std=_FD['converged_std'],
-                 buffer_duration=5.0, both=True, **estimator_kw):
+                 gate_nis=_FD['gate_nis'], gate_angle=_FD['gate_angle'], buffer_duration=5.0,
+                 both=True, **estimator_kw):
         """Create both cores; ``estimator_kw`` go to :class:`Estimator` (shared ones to both).
 
-        ``noise_h`` (rad), ``noise_twist`` (relative) and ``converged_std`` are the filter's
+        ``noise_h`` (rad), ``noise_twist`` (relative), ``converged_std``, ``gate_nis`` and
+        ``gate_angle`` (rad) are the filter's
         (:class:`LineFilter`, whose defaults they take). ``both`` False: only the core of
         ``method`` is fed (an offline replay that needs neither a switch nor the other's
         status; its results are the same, the cores being independent); :attr:`last` then
@@ -59,7 +62,8 @@ class MethodEstimator:
                                   **estimator_kw)
         shared = {k: estimator_kw[k] for k in SHARED if k in estimator_kw}
         self.filter = LineFilter(self.extrinsic, noise_h=noise_h, noise_twist=noise_twist,
-                                 converged_std=converged_std, buffer_duration=buffer_duration,
+                                 converged_std=converged_std, gate_nis=gate_nis,
+                                 gate_angle=gate_angle, buffer_duration=buffer_duration,
                                  **shared)
         self.method = self._check_method(method)
         self.both = bool(both)

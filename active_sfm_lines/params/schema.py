@@ -176,6 +176,14 @@ ESTIMATOR_CORE = (
     Param('converged_std', _arg(LineFilter, 'converged_std'),
           'filter: a line is reported converged when its largest std (chart coordinates: '
           'rad, 1/m) is at most this', 1e-9, 10.0),
+    Param('gate_nis', _arg(LineFilter, 'gate_nis'),
+          "filter: reject a line's normal whose normalised innovation squared (2 dof) exceeds "
+          'this and whose innovation angle exceeds gate_angle, so that an outlier does not '
+          'pull the lines correlated with it; 3 rejections in a row restart the line '
+          '(0 = no gate)', 0.0, 1e6),
+    Param('gate_angle', _arg(LineFilter, 'gate_angle'),
+          'filter: innovation angle (rad) below which a normal is never rejected by the gate '
+          '(guards against a noise_h set too small)', 0.0, 3.15),
     Param('max_substep', _arg(Estimator, 'max_substep'), 'longest RK4 sub-step (s)',
           1e-4, 0.1, read_only=True),
     Param('odom_smoothing', _arg(Estimator, 'odom_smoothing'),
