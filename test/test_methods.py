@@ -12,7 +12,7 @@ from active_sfm_lines.core.methods import MethodEstimator
 from active_sfm_lines.sim.passive import passive_run
 
 KEYS = ('ids', 'd', 'l', 'h', 'chi', 'innovation', 'sigma2', 'new', 'reset', 'converged',
-        'failed', 'gain', 'std_max', 'info_eig', 'sigma_l', 'nis')
+        'failed', 'gain', 'std_max', 'info_eig', 'sigma_l', 'nis', 'rejected')
 
 
 @pytest.fixture(scope='module')

@@ -214,8 +214,9 @@ class LineFilter:
     def add_odom(self, t, v_base, w_base):
         """Buffer an odometry twist given in base_link; ValueError if rejected.
 
-        Lines whose last normals stamp lay past the newest odometry (pose held) and is now
-        covered are re-applied from their previous state with the interpolated pose.
+        Normals messages processed with a held pose (stamp past the newest odometry) that
+        this sample covers are re-applied, from the state before the first of them, with the
+        interpolated pose.
         """
         self.reckoner.add(t, v_base, w_base)
         if self._held is not None and self._held[1][0][0] <= self.reckoner.last:
@@ -296,8 +297,7 @@ class LineFilter:
         eigenvalues of Omega Omega^T at t, ``converged`` (std_max <= converged_std) and
         ``failed`` (always False: a failing line is restarted and flagged in ``reset``).
         Raises ValueError (state unchanged) for a stamp that is not newer than the previous
-        message and for non-finite, non-unit or
-        duplicate input.
+        message and for non-finite, non-unit or duplicate input.
         """
         t = float(check_finite('normals stamp', t))
         ids = np.asarray(ids).reshape(-1)
@@ -354,7 +354,7 @@ class LineFilter:
     def _process(self, t, idl, hl, T1):
         """Carry every line to the camera at t (pose T1 or None) and update the measured ones.
 
-        Returns (rows, new, reset, innovation, nis), per measured line.
+        Returns (rows, new, reset, innovation, nis, rejected), per measured line.
         """
         if self._t and t - min(self._t) > self.id_timeout:
             self._drop_unseen(t)

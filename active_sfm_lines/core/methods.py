@@ -13,7 +13,8 @@ The result has the layout both cores share (``ids``, ``d``, ``l``, ``h``, ``chi`
 ``innovation``, ``sigma2``, ``new``, ``reset``, ``converged``, ``failed``) plus, whatever the
 method, the filter's uncertainty of each line: ``std_max`` (largest standard deviation of
 the chart coordinates), ``info_eig`` (eigenvalues of the information matrix, ascending),
-``sigma_l`` (std of the depth, m), ``nis``; and ``gain`` (the observer's alpha of the line;
+``sigma_l`` (std of the depth, m), ``nis``, ``rejected`` (its gate left the normal out);
+and ``gain`` (the observer's alpha of the line;
 NaN with method filter, which has no gain) and ``method``. :attr:`last` keeps the latest
 result of each core (``{'observer': ..., 'filter': ...}``) for comparisons (replay
 ``--compare``).
@@ -166,5 +167,6 @@ class MethodEstimator:
             for key, shape in (('std_max', (n,)), ('info_eig', (n, 4)), ('sigma_l', (n,)),
                                ('nis', (n,))):
                 out[key] = rf[key] if rf is not None else np.full(shape, math.nan)
+            out['rejected'] = rf['rejected'] if rf is not None else np.zeros(n, bool)
         out['method'] = self.method
         return out

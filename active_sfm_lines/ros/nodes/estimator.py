@@ -146,7 +146,8 @@ class EstimatorNode(Node):
                              # the filter's uncertainty (it runs with either method)
                              'std_max': float(r['std_max'][j]),
                              'info_eig': np.asarray(r['info_eig'][j], float),
-                             'depth_std': float(r['sigma_l'][j])})
+                             'depth_std': float(r['sigma_l'][j]),
+                             'gate_rejected': bool(r['rejected'][j])})
         return msgs.status_array(header, 'estimator', 'active_sfm_lines', per_line,
                                  values={'method': self.core.method,
                                          'alpha': self.core.alpha,
