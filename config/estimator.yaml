@@ -35,7 +35,7 @@ estimator:
     # the interval [0.001 .. 10]
     max_gap: 0.5
     # hold the newest odometry twist this long (s) past its stamp [0 .. 1]
-    odom_hold: 0.05
+    odom_hold: 0.25
     # filter: std (rad) of the measured normals h per tangent axis [1e-7 .. 0.5]
     noise_h: 0.0005
     # filter: relative std of each odometry twist component (0 = exact odometry) [0 .. 1]

@@ -218,7 +218,7 @@ class BatchLine:
 
 
 def fit_bag(odom, normals, extrinsic=None, noise_h=5e-4, loss='l2', loss_scale=3.0,
-            initial_depth=1.0, odom_hold=0.05, min_views=10, max_iter=100):
+            initial_depth=1.0, odom_hold=0.25, min_views=10, max_iter=100):
     """Fit every line of a bag's streams at once; returns ``{id: BatchLine}``.
 
     ``odom``: (t (M,), v_base (M, 3), w_base (M, 3)) of base_link, an iterable of

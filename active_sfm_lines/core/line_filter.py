@@ -109,7 +109,7 @@ class LineFilter:
     """EKF of the tracked lines fed with odometry and normals (see the module docstring)."""
 
     def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
-                 prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.05,
+                 prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.25,
                  buffer_duration=5.0, converged_std=0.01, gate_nis=30.0, gate_angle=0.01):
         """Create an empty filter; parameters as in the module docstring and :meth:`set_params`."""
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
