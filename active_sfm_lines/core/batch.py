@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import line_model as lm
-from .dead_reckoning import DeadReckoner, as_arrays, relative
+from .dead_reckoning import ODOM_HOLD, DeadReckoner, as_arrays, relative
 from .extrinsic import Extrinsic
 from .geometry import check_finite
 
@@ -218,7 +218,7 @@ class BatchLine:
 
 
 def fit_bag(odom, normals, extrinsic=None, noise_h=5e-4, loss='l2', loss_scale=3.0,
-            initial_depth=1.0, odom_hold=0.25, min_views=10, max_iter=100):
+            initial_depth=1.0, odom_hold=ODOM_HOLD, min_views=10, max_iter=100):
     """Fit every line of a bag's streams at once; returns ``{id: BatchLine}``.
 
     ``odom``: (t (M,), v_base (M, 3), w_base (M, 3)) of base_link, an iterable of

@@ -56,6 +56,12 @@ from .geometry import check_odometry, skew
 
 _I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
+#: Default time (s) the newest odometry twist is held past its stamp, shared by the observer's
+#: buffer, the line filter and the batch; a held interval is integrated again once the
+#: odometry covering it arrives, so a long hold only affects the estimate published with it
+#: (0.05 s skipped intervals on a starved machine: docs/nodes.md).
+ODOM_HOLD = 0.25
+
 
 def _mm(a, b):
     """Product of two 3x3 matrices stored row-major as 9-tuples."""

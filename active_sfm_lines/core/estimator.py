@@ -44,6 +44,7 @@ import math
 import numpy as np
 
 from . import floats
+from .dead_reckoning import ODOM_HOLD
 from .extrinsic import Extrinsic
 from .geometry import check_finite, check_odometry
 from .observer import LineObserver
@@ -217,7 +218,7 @@ class Estimator:
     """Observer bank for tracked lines, fed with stamped odometry and normals."""
 
     def __init__(self, extrinsic=None, alpha=3e5, max_substep=0.034, hysteresis=0.1,
-                 initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=0.25,
+                 initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=ODOM_HOLD,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
                  alpha_final=5.0, alpha_info=0.3, gain_schedule='information',
                  alpha_kappa=10.0, gain_bucket=1.5, odom_knots=False):

@@ -80,7 +80,7 @@ import numpy as np
 from . import line_kernels as lk
 from .line_kernels import P0
 from . import line_model as lm
-from .dead_reckoning import DeadReckoner, _mtv, relative
+from .dead_reckoning import ODOM_HOLD, DeadReckoner, _mtv, relative
 from .extrinsic import Extrinsic
 from .geometry import check_finite
 
@@ -109,7 +109,7 @@ class LineFilter:
     """EKF of the tracked lines fed with odometry and normals (see the module docstring)."""
 
     def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
-                 prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=0.25,
+                 prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=ODOM_HOLD,
                  buffer_duration=5.0, converged_std=0.01, gate_nis=30.0, gate_angle=0.01):
         """Create an empty filter; parameters as in the module docstring and :meth:`set_params`."""
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
@@ -367,9 +367,7 @@ class LineFilter:
             if new[j]:
                 rows[j] = self._append(idl[j], self._start(hl[j]), t)
             elif not self._valid[r] or t - self._t[r] > self.max_gap:
-                self._set_row(r, self._restart(self._s[r], hl[j]))
-                reset[j] = True
-                self.resets += 1
+                reset[j] = self._restart_row(r, hl[j])
             self._t[rows[j]] = t
         innovation, nis = [0.0] * len(idl), [0.0] * len(idl)
         rejected = [False] * len(idl)
@@ -391,9 +389,7 @@ class LineFilter:
                 rejected[j] = True       # an outlier: it would pull every correlated line
                 self._rej[r] += 1
                 if self._rej[r] >= GATE_RESTART:     # the track now follows another line
-                    self._set_row(r, self._restart(self._s[r], hl[j]))
-                    reset[j] = True
-                    self.resets += 1
+                    reset[j] = self._restart_row(r, hl[j])
                 continue
             self._rej[r] = 0
             upd.append((r, res, hl[j]))
@@ -420,6 +416,12 @@ class LineFilter:
         self._C = C
         self._set_row(r, state)
         return r
+
+    def _restart_row(self, r, h):
+        """Restart row r from normal h (counted in ``resets``); returns True (its reset flag)."""
+        self._set_row(r, self._restart(self._s[r], h))
+        self.resets += 1
+        return True
 
     def _set_row(self, r, state):
         """Row r becomes ``state`` (chart and P), uncorrelated with the other rows."""
