@@ -205,18 +205,26 @@ def test_unseen_lines_are_dropped():
 # joint covariance of the lines seen by one camera
 # --------------------------------------------------------------------------------------------
 
+def _feed_edited(run, f, edit):
+    """Feed the run's events, each normals message (t, ids, h) as edit(t, ids, h) -> (ids, h).
+
+    Returns [(message index, add_normals result)].
+    """
+    out = []
+    for kind, i in run.events:
+        if kind == 'odom':
+            f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+        else:
+            t, ids, h = run.normals[i]
+            out.append((i, f.add_normals(t, *edit(t, ids, h))))
+    return out
+
+
 def _one_line(run, k):
     """Return a feeder of the run's events with only line k in each normals message."""
-    def feed(f):
-        out = []
-        for kind, i in run.events:
-            if kind == 'odom':
-                f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
-            else:
-                t, ids, h = run.normals[i]
-                out.append(f.add_normals(t, ids[k:k + 1], h[k:k + 1]))
-        return out
-    return feed
+    def one(t, ids, h):
+        return ids[k:k + 1], h[k:k + 1]
+    return lambda f: [o for _, o in _feed_edited(run, f, one)]
 
 
 def test_without_twist_noise_the_joint_update_is_the_per_line_kernel():
@@ -302,15 +310,9 @@ def test_a_line_missing_for_a_while_is_carried_with_the_others():
     (NIS below the 99.9 % chi-square bound).
     """
     run = passive_run('straight', duration=4.0, seed=7, odom_noise=0.02, normal_noise=5e-4)
-    f = LineFilter(run.extrinsic)
-    outs = []
-    for kind, i in run.events:
-        if kind == 'odom':
-            f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
-        else:
-            t, ids, h = run.normals[i]
-            n = 2 if 1.0 <= t <= 1.3 else 3
-            outs.append(f.add_normals(t, ids[:n], h[:n]))
+    n = lambda t: 2 if 1.0 <= t <= 1.3 else 3      # noqa: E731
+    outs = [o for _, o in _feed_edited(run, LineFilter(run.extrinsic),
+                                       lambda t, ids, h: (ids[:n(t)], h[:n(t)]))]
     assert not any(o['reset'].any() for o in outs)
     back = next(o for o, m in zip(outs, run.normals) if m[0] > 1.3)
     assert back['nis'][2] < 13.8 and back['innovation'][2] < 5e-3, back['nis']
@@ -446,17 +448,12 @@ def test_rotation_about_the_camera_centre_keeps_the_prior_uncertainty():
 
 def _with_jump(run, f, t0=6.0, t1=7.0):
     """Feed a run in which line 0's tracker follows line 1's edge from t0 to t1."""
-    outs = []
-    for kind, i in run.events:
-        if kind == 'odom':
-            f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
-        else:
-            t, ids, h = run.normals[i]
-            if t0 <= t <= t1:
-                h = h.copy()
-                h[0] = h[1]
-            outs.append((i, f.add_normals(t, ids, h)))
-    return outs
+    def edit(t, ids, h):
+        if t0 <= t <= t1:
+            h = h.copy()
+            h[0] = h[1]
+        return ids, h
+    return _feed_edited(run, f, edit)
 
 
 def test_the_gate_keeps_an_outlier_from_pulling_the_correlated_lines():
