@@ -17,7 +17,8 @@ from active_sfm_lines.core import line_model as lm
 from active_sfm_lines.core.batch import fit_bag
 from active_sfm_lines.core.dynamics import paper_twist
 from active_sfm_lines.core.geometry import line_error, se3_exp
-from active_sfm_lines.core.line_filter import LineFilter, nees
+from active_sfm_lines.core.line_filter import TWIST_SCALE_MIN, LineFilter, nees
+from active_sfm_lines.core.simulation import perturb_normals
 from active_sfm_lines.sim.passive import MOTIONS, passive_run
 from geometry_helpers import line_from_point_direction
 
@@ -270,13 +271,14 @@ def test_twist_noise_correlates_the_lines_and_the_joint_filter_uses_it():
     assert np.all(rms(E) < rms(S)), (rms(E), rms(S))
 
 
-def test_late_odometry_holds_several_messages_and_ends_as_if_in_order():
+@pytest.mark.parametrize('noise', [(0.02, 5e-4), (0.0, 0.0)])
+def test_late_odometry_holds_several_messages_and_ends_as_if_in_order(noise):
     """Odometry 0.1 s late: the held messages are re-applied in order when covered.
 
     From 0.2 s on, up to four normals messages wait on held poses at a time; the end state is
-    that of in-order messages.
+    that of in-order messages. Exact data: the twist-noise adaptation is redone too.
     """
-    run = passive_run('arc', duration=2.0, seed=6, odom_noise=0.02, normal_noise=5e-4)
+    run = passive_run('arc', duration=2.0, seed=6, odom_noise=noise[0], normal_noise=noise[1])
     delay = lambda t: t + 0.1 if t > 0.2 else t - 1.0     # noqa: E731 (a pose from the start)
     ev = [(delay(run.odom_t[i]) if k == 'odom' else run.normals[i][0], k == 'odom', k, i)
           for k, i in run.events]
@@ -301,6 +303,7 @@ def test_late_odometry_holds_several_messages_and_ends_as_if_in_order():
     assert late.redone >= 3 * (len(run.normals) - 8)      # all but the first 0.2 s
     assert np.allclose(late.Q, ref.Q, atol=1e-12) and np.allclose(late.c, ref.c, atol=1e-12)
     assert np.allclose(late.C, ref.C, rtol=1e-9, atol=1e-20)
+    assert late.twist_scale == ref.twist_scale == (1.0 if noise[0] else TWIST_SCALE_MIN)
 
 
 def test_a_line_missing_for_a_while_is_carried_with_the_others():
@@ -325,8 +328,11 @@ def test_a_line_missing_for_a_while_is_carried_with_the_others():
 # --------------------------------------------------------------------------------------------
 
 def _filter(run, params):
+    """Run the filter; return final errors, NEES per line, joint NEES, smallest twist scale."""
     f = LineFilter(run.extrinsic, **params)
-    out = run.feed(f)[-1]
+    scales = []
+    keep = lambda t, ids, h: (scales.append(f.twist_scale), (ids, h))[1]   # noqa: E731
+    out = _feed_edited(run, f, keep)[-1][1]
     _, ids, d, l, h = run.truth[-1]
     assert out['ids'].tolist() == ids.tolist()
     rows = [f._ids.index(int(i)) for i in ids]
@@ -335,7 +341,7 @@ def _filter(run, params):
     idx = (4 * np.array(rows)[:, None] + np.arange(4)).ravel()
     return (line_error(d, l, h, out['d'], out['l'], out['h']),
             nees(f.Q[rows], f.c[rows], f.P[rows], d, l, h),
-            e @ np.linalg.solve(f.C[np.ix_(idx, idx)], e))
+            e @ np.linalg.solve(f.C[np.ix_(idx, idx)], e), min(scales[1:] + [f.twist_scale]))
 
 
 def _batch(run):
@@ -352,6 +358,7 @@ def noise_free():
         run = passive_run(bag, seed=0)
         out[bag] = {'batch': _batch(run), 'matched': _filter(run, MATCHED_NOISE_FREE)[0],
                     'default': _filter(run, DEFAULT)[0],
+                    'not_adapted': _filter(run, dict(DEFAULT, adapt_twist=False))[0],
                     'exact_odometry': _filter(run, dict(DEFAULT, noise_twist=0.0))[0]}
     return out
 
@@ -375,30 +382,41 @@ def test_noise_free_filter_with_exact_odometry_reproduces_the_batch(noise_free):
         assert np.all(ratio <= 1.15) and np.all(ratio >= 0.85), (bag, ratio)
 
 
-@pytest.mark.xfail(strict=True, reason='with the noisy bags\' parameters (noise_h 5e-4, '
-                   'noise_twist 0.02) the filter forgets at the rate 2 % twist noise implies '
-                   'and stays at that accuracy on exact data: seed 0 gives the rotation in '
-                   'place id 1 2.3e-4 (5.9x the batch) and the straight drive id 0 3.2e-6 '
-                   '(3.2x); every line is below 5e-4; see bench/accept_filter.py')
 def test_noise_free_filter_with_default_parameters_within_3x_of_batch_and_5e_4(noise_free):
+    """The defaults (noise_h 5e-4, noise_twist 0.02, adapt_twist on) on exact data.
+
+    Measured 0.96 to 1.01 of the batch on every line. The CUSUM test of the NIS lowers the
+    twist noise within the first messages (see the next test).
+    """
     for bag, r in noise_free.items():
         assert np.all(r['default'] <= 3 * r['batch']), (bag, r)
         assert np.all(r['default'] <= 5e-4), (bag, r)
+
+
+def test_without_adaptation_exact_data_leave_the_filter_forgetting(noise_free):
+    """adapt_twist off: the rate 2 % twist noise implies holds the rotation in place away.
+
+    Measured 5.9x the batch on its line 1 (2.3e-4): what adapt_twist is for.
+    """
+    r = noise_free['rotation']
+    assert np.max(r['not_adapted'] / r['batch']) > 3.0
+    assert np.all(r['default'] < r['not_adapted'])
 
 
 @pytest.fixture(scope='module')
 def noisy():
     out = {}
     for bag in BAGS:
-        E, B, N, J = [], [], [], []
+        E, B, N, J, S = [], [], [], [], []
         for seed in range(10):
             run = passive_run(bag, seed=seed, odom_noise=0.02, normal_noise=5e-4)
-            e, ne, nj = _filter(run, DEFAULT)
+            e, ne, nj, sc = _filter(run, DEFAULT)
             E.append(e)
             N.append(ne)
             J.append(nj)
+            S.append(sc)
             B.append(_batch(run))
-        out[bag] = (np.array(E), np.array(B), np.array(N), np.array(J))
+        out[bag] = (np.array(E), np.array(B), np.array(N), np.array(J), np.array(S))
     return out
 
 
@@ -408,12 +426,12 @@ def test_noisy_filter_median_within_1p5x_of_batch_median(noisy):
     One filter per line gave 1.60 (arc id 2) and 1.86 (rotation id 0): the joint covariance
     is what meets it.
     """
-    for bag, (E, B, _, _) in noisy.items():
+    for bag, (E, B, *_) in noisy.items():
         assert np.all(np.median(E, 0) <= 1.5 * np.median(B, 0)), bag
 
 
 def test_noisy_filter_within_1p5x_of_batch_per_seed_median_and_rms(noisy):
-    for bag, (E, B, _, _) in noisy.items():
+    for bag, (E, B, *_) in noisy.items():
         assert np.all(np.median(E / B, 0) <= 1.5), (bag, np.median(E / B, 0))
         assert np.all(np.sqrt(np.mean(E ** 2, 0)) <= 1.5 * np.sqrt(np.mean(B ** 2, 0))), bag
 
@@ -427,9 +445,48 @@ def test_noisy_nees_is_honest(noisy):
     """
     N = np.concatenate([v[2].ravel() for v in noisy.values()])
     assert 2.0 <= N.mean() <= 8.0, N.mean()
-    for bag, (_, _, n, j) in noisy.items():
+    for bag, (_, _, n, j, _) in noisy.items():
         assert 2.0 <= n.mean() <= 8.0, (bag, n.mean())
         assert 6.0 <= j.mean() <= 24.0, (bag, j.mean())
+
+
+def test_noisy_data_never_lower_the_twist_noise(noisy):
+    """The model's noise (40 runs, 12 s each): the twist scale stays 1 after every message."""
+    for bag, (*_, S) in noisy.items():
+        assert np.all(S == 1.0), (bag, S)
+
+
+def test_near_exact_data_lower_the_twist_noise_and_noisy_normals_restore_it():
+    """Exact odometry and normals for 2 s, then normals with the model's noise (5e-4 rad).
+
+    The twist scale reaches its floor within 1.5 s and is 1 again from the second noisy message
+    on; adapt_twist off keeps it at 1 throughout, and turning it off at run time restores it.
+    """
+    run = passive_run('straight', duration=4.0, seed=3)
+    rng = np.random.default_rng(3)
+    noisy_h = {t: perturb_normals(rng, h, 5e-4) for t, _, h in run.normals}
+    for adapt in (True, False):
+        f = LineFilter(run.extrinsic, adapt_twist=adapt)
+        scales = []
+
+        def edit(t, ids, h):
+            scales.append((t, f.twist_scale))
+            return ids, (h if t < 2.0 else noisy_h[t])
+        _feed_edited(run, f, edit)
+        t, sc = np.array(scales[1:]).T          # the scale after each message
+        if not adapt:
+            assert np.all(sc == 1.0)
+            continue
+        assert np.all(sc[(t >= 1.5) & (t < 2.0)] == TWIST_SCALE_MIN), sc
+        assert np.all(sc[t >= 2.0 + 1.5 / 30] == 1.0), sc
+    run = passive_run('straight', duration=2.0, seed=3)
+    g = LineFilter(run.extrinsic)
+    run.feed(g)
+    assert g.twist_scale == TWIST_SCALE_MIN
+    g.set_params(adapt_twist=False)
+    assert g.twist_scale == 1.0 and not g.adapt_twist
+    with pytest.raises(ValueError, match='adapt_twist'):
+        g.set_params(adapt_twist='yes')
 
 
 def test_rotation_about_the_camera_centre_keeps_the_prior_uncertainty():

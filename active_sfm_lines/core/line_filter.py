@@ -46,6 +46,21 @@ Model
   noise_h, so that a noise_h set too small does not reject good data) is left out of the
   update (``rejected``); after :data:`GATE_RESTART` rejections in a row the line is
   restarted from its normal (flagged ``reset``): its track follows another line now.
+* Near-exact data (``adapt_twist``, default on): told of 2 % twist noise, the filter forgets
+  at the rate that noise implies, and data more exact than that cannot tell it otherwise
+  through the state alone: on the noise-free passive bags it stayed up to 5.9x from the
+  batch's least squares. So a CUSUM test (Page 1954) runs on the NIS of the updated normals:
+  each adds the log-likelihood ratio of "NIS scaled by :data:`EXACT_SCALE`" (normals 10 times
+  closer to the predictions than noise_h says) against the model's chi-square (2 dof); while
+  the sum reaches :data:`EXACT_EVIDENCE` (20: a few consecutive messages of three lines) the
+  twist-noise variance is multiplied by :data:`TWIST_STEP` per message down to
+  :data:`TWIST_SCALE_MIN` of noise_twist^2; below it the variance is noise_twist^2 again at
+  once (the safe side). One normal consistent with the model (NIS 1 gives -45) cancels the
+  evidence of about ten near-exact ones (the sum is capped at twice EXACT_EVIDENCE), so the
+  filter returns to noise_twist within a message or two once the data are noisy. The noisy
+  bags (whose noise the model matches) and the closed loop (normals 2e-4 rad against noise_h
+  5e-4, NIS about 0.3) never trigger it; a noise_h set 10 times too large would, and the
+  filter would then trust the odometry more than it should.
 * Chart updates: one joint update per message, delta = K r for every line (the measured
   lines' residuals r stacked), (Q, c) <- retract(Q, c, delta), C <- C - K S K^T. The
   reported covariance of a line (``cov``, ``P``) is its diagonal block of C.
@@ -104,20 +119,29 @@ GATE_RESTART = 3
 #: docstring).
 PRIOR_CHI_SCALE = 10.0
 
+#: Near-exact data (see the module docstring): the NIS scale of the alternative hypothesis
+#: (innovations 10 times smaller than noise_h says), the log-likelihood ratio at which it is
+#: taken, the factor on the twist-noise variance per message while it is, and its floor.
+EXACT_SCALE = 0.01
+EXACT_EVIDENCE = 20.0
+TWIST_STEP = 0.8
+TWIST_SCALE_MIN = 1e-4
+
 
 class LineFilter:
     """EKF of the tracked lines fed with odometry and normals (see the module docstring)."""
 
     def __init__(self, extrinsic=None, noise_h=5e-4, noise_twist=0.02, initial_depth=1.0,
                  prior_chi=None, id_timeout=1.0, max_gap=0.5, odom_hold=ODOM_HOLD,
-                 buffer_duration=5.0, converged_std=0.01, gate_nis=30.0, gate_angle=0.01):
+                 buffer_duration=5.0, converged_std=0.01, gate_nis=30.0, gate_angle=0.01,
+                 adapt_twist=True):
         """Create an empty filter; parameters as in the module docstring and :meth:`set_params`."""
         self.extrinsic = extrinsic if extrinsic is not None else Extrinsic()
         self.reckoner = DeadReckoner(self.extrinsic, buffer_duration)
         self.set_params(noise_h=noise_h, noise_twist=noise_twist, initial_depth=initial_depth,
                         prior_chi=prior_chi, id_timeout=id_timeout, max_gap=max_gap,
                         odom_hold=odom_hold, converged_std=converged_std, gate_nis=gate_nis,
-                        gate_angle=gate_angle)
+                        gate_angle=gate_angle, adapt_twist=adapt_twist)
         self._ids = []          # id of each row
         self._s = []            # per row: line_kernels state (chart and its marginal P)
         self._t = []            # stamp at which each row was last measured
@@ -127,6 +151,7 @@ class LineFilter:
         self._tj = None         # stamp of the rows' common camera frame
         self._Tj = None         # dead-reckoned camera pose at _tj (R9, p3), or None
         self._held = None       # (state before, [messages]) processed with a held pose
+        self._adapt_reset()
         self.t_normals = None
         self.redone = 0         # lines of messages re-applied once the odometry covered them
         self.resets = 0
@@ -140,11 +165,16 @@ class LineFilter:
         self._ids, self._s, self._t, self._valid, self._rej = [], [], [], [], []
         self._C = np.zeros((0, 0))
         self._tj = self._Tj = self._held = None
+        self._adapt_reset()
         self.t_normals = None
+
+    def _adapt_reset(self):
+        self._cusum = 0.0       # log-likelihood ratio for near-exact data (CUSUM, >= 0)
+        self._twist_scale = 1.0  # factor on noise_twist^2 (see 'Near-exact data')
 
     def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
                    id_timeout=None, max_gap=None, odom_hold=None, converged_std=None,
-                   gate_nis=None, gate_angle=None):
+                   gate_nis=None, gate_angle=None, adapt_twist=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
 
         ``noise_h`` (rad, > 0): std of the normals per tangent axis; ``noise_twist`` (>= 0):
@@ -155,8 +185,9 @@ class LineFilter:
         (> 0): a line is reported converged when std_max is at most this; ``gate_nis``
         (>= 0, 0 = no gate) and ``gate_angle`` (rad, >= 0): a normal whose NIS exceeds
         gate_nis and whose innovation angle exceeds gate_angle is rejected (see the module
-        docstring). New values apply from the next message on (priors: to lines started or
-        reset after the change).
+        docstring); ``adapt_twist`` (bool): lower the twist noise on near-exact data (module
+        docstring; False restores noise_twist at once). New values apply from the next message
+        on (priors: to lines started or reset after the change).
         """
         pos = {'noise_h': noise_h, 'initial_depth': initial_depth, 'prior_chi': prior_chi,
                'id_timeout': id_timeout, 'max_gap': max_gap, 'converged_std': converged_std}
@@ -168,9 +199,15 @@ class LineFilter:
         for name, v in nonneg.items():
             if v is not None and not (np.isfinite(v) and v >= 0):
                 raise ValueError(f'{name} must be finite and >= 0, got {v}')
+        if adapt_twist is not None and not isinstance(adapt_twist, (bool, np.bool_)):
+            raise ValueError(f'adapt_twist must be a bool, got {adapt_twist!r}')
         for name, v in dict(pos, **nonneg).items():
             if v is not None:
                 setattr(self, name, float(v))
+        if adapt_twist is not None:
+            self.adapt_twist = bool(adapt_twist)
+            if not self.adapt_twist:
+                self._adapt_reset()
         if prior_chi is not None:
             self._prior_chi_given = True
         elif not getattr(self, '_prior_chi_given', False):
@@ -207,6 +244,11 @@ class LineFilter:
         return np.array(self._t)
 
     @property
+    def twist_scale(self):
+        """Factor on noise_twist^2 in use: 1, or less on near-exact data (adapt_twist)."""
+        return self._twist_scale
+
+    @property
     def C(self):
         """Joint covariance of all lines' chart coordinates (4N, 4N), in row order."""
         return self._C.copy()
@@ -224,11 +266,13 @@ class LineFilter:
 
     def _snapshot(self):
         return ([list(x) for x in self._s], list(self._ids), list(self._t), list(self._valid),
-                list(self._rej), self._C.copy(), self._tj, self._Tj)
+                list(self._rej), self._C.copy(), self._tj, self._Tj, self._cusum,
+                self._twist_scale)
 
     def _redo(self):
         """Restore the state before the first held message and process the held ones again."""
-        (S, ids, ts, valid, rej, C, self._tj, self._Tj), msgs = self._held
+        (S, ids, ts, valid, rej, C, self._tj, self._Tj, self._cusum,
+         self._twist_scale), msgs = self._held
         self._s, self._ids, self._t, self._valid, self._rej, self._C = S, ids, ts, valid, rej, C
         self._held = None
         n_resets = self.resets                   # counted when the messages came
@@ -373,6 +417,7 @@ class LineFilter:
         rejected = [False] * len(idl)
         upd = []
         var_h = self.noise_h ** 2
+        nis_used = []
         for j, r in enumerate(rows):
             if new[j]:                   # a new line's prior is its normal
                 continue
@@ -393,7 +438,10 @@ class LineFilter:
                 continue
             self._rej[r] = 0
             upd.append((r, res, hl[j]))
+            nis_used.append(nis[j])
         failed = bool(upd) and self._update(upd)
+        if upd and not failed and self.adapt_twist:
+            self._adapt(nis_used)
         if failed:                       # never NaN downstream: restart what was measured
             self._C[:] = 0.0
             self._valid = [False] * len(self._ids)
@@ -403,6 +451,22 @@ class LineFilter:
         if self.n_lines > 1:
             self._mirror()
         return rows, new, reset, innovation, nis, rejected
+
+    def _adapt(self, nis):
+        """Lower the twist noise while the innovations say the data are near exact.
+
+        A CUSUM test (Page 1954) of the NIS of this update's normals (chi-square, 2 dof, when
+        the model holds) against NIS scaled by EXACT_SCALE (normals EXACT_SCALE^(1/2) times
+        as far from the predictions as noise_h says). See the module docstring, 'Near-exact
+        data'.
+        """
+        c = EXACT_SCALE
+        llr = sum(-math.log(c) - 0.5 * x * (1.0 / c - 1.0) for x in nis)
+        self._cusum = min(max(self._cusum + llr, 0.0), 2.0 * EXACT_EVIDENCE)
+        if self._cusum >= EXACT_EVIDENCE:
+            self._twist_scale = max(self._twist_scale * TWIST_STEP, TWIST_SCALE_MIN)
+        else:                            # the model's noise: at once, the safe side
+            self._twist_scale = 1.0
 
     def _append(self, i, state, t):
         r = len(self._ids)
@@ -451,8 +515,8 @@ class LineFilter:
             return
         R, tt = relative(T0, T1)
         tau = _mtv(R, tt)
-        factors = (self.reckoner.pose_noise_factors(t0, t, self.noise_twist)
-                   if self.noise_twist > 0 else [])
+        rho = self.noise_twist * self._twist_scale
+        factors = self.reckoner.pose_noise_factors(t0, t, rho) if rho > 0 else []
         if self.n_lines == 1:            # one line: the kernel's marginal P is the joint one
             st = self._s[0]
             st[P0:] = self._C.ravel().tolist()

@@ -38,7 +38,8 @@ METHODS = ('observer', 'filter')
 #: Parameters given to both cores.
 SHARED = ('initial_depth', 'id_timeout', 'max_gap', 'odom_hold')
 #: Parameters of the filter alone (set_params of LineFilter).
-FILTER_ONLY = ('noise_h', 'noise_twist', 'converged_std', 'gate_nis', 'gate_angle')
+FILTER_ONLY = ('noise_h', 'noise_twist', 'converged_std', 'gate_nis', 'gate_angle',
+               'adapt_twist')
 _FD = {k: p.default for k, p in inspect.signature(LineFilter).parameters.items()}
 
 
@@ -47,12 +48,13 @@ class MethodEstimator:
 
     def __init__(self, extrinsic=None, method='observer', noise_h=_FD['noise_h'],
                  noise_twist=_FD['noise_twist'], converged_std=_FD['converged_std'],
-                 gate_nis=_FD['gate_nis'], gate_angle=_FD['gate_angle'], buffer_duration=5.0,
-                 both=True, **estimator_kw):
+                 gate_nis=_FD['gate_nis'], gate_angle=_FD['gate_angle'],
+                 adapt_twist=_FD['adapt_twist'], buffer_duration=5.0, both=True,
+                 **estimator_kw):
         """Create both cores; ``estimator_kw`` go to :class:`Estimator` (shared ones to both).
 
-        ``noise_h`` (rad), ``noise_twist`` (relative), ``converged_std``, ``gate_nis`` and
-        ``gate_angle`` (rad) are the filter's
+        ``noise_h`` (rad), ``noise_twist`` (relative), ``converged_std``, ``gate_nis``,
+        ``gate_angle`` (rad) and ``adapt_twist`` are the filter's
         (:class:`LineFilter`, whose defaults they take). ``both`` False: only the core of
         ``method`` is fed (an offline replay that needs neither a switch nor the other's
         status; its results are the same, the cores being independent); :attr:`last` then
@@ -64,8 +66,8 @@ class MethodEstimator:
         shared = {k: estimator_kw[k] for k in SHARED if k in estimator_kw}
         self.filter = LineFilter(self.extrinsic, noise_h=noise_h, noise_twist=noise_twist,
                                  converged_std=converged_std, gate_nis=gate_nis,
-                                 gate_angle=gate_angle, buffer_duration=buffer_duration,
-                                 **shared)
+                                 gate_angle=gate_angle, adapt_twist=adapt_twist,
+                                 buffer_duration=buffer_duration, **shared)
         self.method = self._check_method(method)
         self.both = bool(both)
         self.last = {'observer': None, 'filter': None}
