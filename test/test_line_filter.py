@@ -385,7 +385,7 @@ def test_noise_free_filter_with_exact_odometry_reproduces_the_batch(noise_free):
 def test_noise_free_filter_with_default_parameters_within_3x_of_batch_and_5e_4(noise_free):
     """The defaults (noise_h 5e-4, noise_twist 0.02, adapt_twist on) on exact data.
 
-    Measured 0.96 to 1.01 of the batch on every line. The CUSUM test of the NIS lowers the
+    Measured 0.88 to 1.04 of the batch on every line. The CUSUM test of the NIS lowers the
     twist noise within the first messages (see the next test).
     """
     for bag, r in noise_free.items():

@@ -515,7 +515,7 @@ class LineFilter:
             return
         R, tt = relative(T0, T1)
         tau = _mtv(R, tt)
-        rho = self.noise_twist * self._twist_scale
+        rho = self.noise_twist * math.sqrt(self._twist_scale)      # scale: of the variance
         factors = self.reckoner.pose_noise_factors(t0, t, rho) if rho > 0 else []
         if self.n_lines == 1:            # one line: the kernel's marginal P is the joint one
             st = self._s[0]
