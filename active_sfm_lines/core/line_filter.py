@@ -460,8 +460,8 @@ class LineFilter:
         as far from the predictions as noise_h says). See the module docstring, 'Near-exact
         data'.
         """
-        c = EXACT_SCALE
-        llr = sum(-math.log(c) - 0.5 * x * (1.0 / c - 1.0) for x in nis)
+        c = EXACT_SCALE                  # per normal: -log c - NIS (1 / c - 1) / 2
+        llr = -len(nis) * math.log(c) - 0.5 * (1.0 / c - 1.0) * sum(nis)
         self._cusum = min(max(self._cusum + llr, 0.0), 2.0 * EXACT_EVIDENCE)
         if self._cusum >= EXACT_EVIDENCE:
             self._twist_scale = max(self._twist_scale * TWIST_STEP, TWIST_SCALE_MIN)
