@@ -74,8 +74,8 @@ def test_both_methods_meet_the_closed_loop_bounds(n_lines, horizon, threshold, s
         'issue 11 item 4 not met: one line, seed 1, the observer (information schedule) '
         'below 0.01 from 3.27 s, the filter from 3.47 s. On that run the batch fit of the '
         'same messages is no better than the filter (at 3 s: 1.28e-2 against 1.25e-2): '
-        'the twist noise of that seed, not the filter, sets the time. Over seeds 0..5 the '
-        "filter's median is 0.53 s, the observer's 2.65 s"))),
+        'the twist noise of that seed, not the filter, sets the time. Over seeds 0..29 the '
+        'filter is first on 28 (median 0.55 s against 2.73 s); three lines: on 30'))),
     CASES[1]])
 def test_filter_at_least_as_fast_as_the_observer(n_lines, horizon, threshold):
     for seed in (0, 1):
