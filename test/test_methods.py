@@ -70,14 +70,15 @@ def test_set_params_checks_everything_before_changing_anything():
     a0 = m.alpha
     for bad in ({'method': 'kalman'}, {'noise_h': 0.0}, {'noise_twist': -1.0},
                 {'alpha': 500.0, 'noise_h': -1.0}, {'noise_h': 1e-3, 'alpha': -5.0},
-                {'bogus': 1.0}):
+                {'bogus': 1.0}, {'adapt_twist': 'no', 'noise_h': 1e-3}):
         with pytest.raises(ValueError):
             m.set_params(**bad)
         assert m.method == 'observer' and m.alpha == a0, bad
         assert m.filter.noise_h == 5e-4 and m.filter.noise_twist == 0.02, bad
-    m.set_params(initial_depth=2.0, noise_h=1e-3, alpha=400.0)
+        assert m.filter.adapt_twist is True, bad
+    m.set_params(initial_depth=2.0, noise_h=1e-3, alpha=400.0, adapt_twist=False)
     assert m.observer.initial_depth == m.filter.initial_depth == 2.0
-    assert m.filter.noise_h == 1e-3 and m.alpha == 400.0
+    assert m.filter.noise_h == 1e-3 and m.alpha == 400.0 and m.filter.adapt_twist is False
 
 
 def test_a_message_the_observer_refuses_reaches_neither_core(run):
