@@ -10,7 +10,7 @@ in the final camera frame (ground truth), per line.
 1. Noise-free (seed 0): the filter within 3x of the batch and at most 5e-4, for every line of
    every bag. Two filter configurations: ``matched`` (the filter told the data's noise:
    noise_h = 1e-5 rad -- the dead-reckoning model error -- and noise_twist = 0) and
-   ``default`` (noise_h = 5e-4, noise_twist = 0.02, the noisy bags' values).
+   ``default`` (noise_h = 5e-4, noise_twist = 0.02, the noisy bags' values; adapt_twist on).
 2. Noisy (h noise 5e-4 rad, twist noise 2 %, seeds 0..seeds-1), filter with the default
    (= matched) configuration: median over the seeds of the filter's error within 1.5x of
    the batch's median, every line of every bag. Also printed: the median of the per-seed
@@ -89,7 +89,7 @@ def main(argv=None):
         ed, _ = filter_run(run, DEFAULT)
         pm = bool(np.all(em <= np.maximum(3 * eb, 0)) and np.all(em <= 5e-4))
         pd = bool(np.all(ed <= 3 * eb) and np.all(ed <= 5e-4))
-        ok_all &= pm
+        ok_all &= pm and pd
         res['noise_free'][bag] = {'batch': eb.tolist(), 'matched': em.tolist(),
                                   'default': ed.tolist(), 'pass_matched': pm,
                                   'pass_default': pd}
@@ -131,7 +131,8 @@ def main(argv=None):
                             'median': float(np.median(N)), 'pass': p}
         print(f'| {bag} | {m:.2f} | {fmt(N.mean(0))} | {np.median(N):.2f} | {p} |')
     res['pass'] = bool(ok_all)
-    print(f'\nall criteria (noise-free matched, noisy, NEES): {"PASS" if ok_all else "FAIL"}')
+    verdict = 'PASS' if ok_all else 'FAIL'
+    print(f'\nall criteria (noise-free matched and default, noisy, NEES): {verdict}')
     if a.json:
         write_atomically(a.json, lambda fh: json.dump(res, fh, indent=1))
     return res
