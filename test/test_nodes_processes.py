@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2
 
 from active_sfm_lines.ros import msgs
@@ -35,6 +36,11 @@ NODES = ('sim_base', 'estimator', 'controller')
 #: discovered every publisher before the error starts to fall (DDS discovery between
 #: processes can take a second or two)
 SIM_ARGS = ['-p', 'n_lines:=1', '-p', 'start_delay:=3.0']
+#: The probe's queue of estimates and ground truth, whose pairs judge the loop: deep enough for
+#: all of the test's messages, so that a probe whose executor falls behind (a loaded machine)
+#: pairs them late rather than loses them (reliable, as the nodes' OUT_QOS). The other topics
+#: keep the nodes' shallow queues: their newest message is what the test looks at.
+PROBE_RECORD = QoSProfile(depth=5000)
 
 
 def _script_dirs():
@@ -83,6 +89,26 @@ def _priority():
 
 
 @pytest.fixture
+def probe_priority():
+    """Run the test's own thread at the nodes' priority (nice -10 where allowed).
+
+    With PROBE_RECORD, what keeps the loop's record whole on a loaded machine: two copies of
+    this test at once beside two busy loops and a numpy test gave 26 to 47 pairs of estimate
+    and truth in 8 s of stamps (240 made) at equal priority and depth 10, 21 to 94 at this
+    priority, 242 to 259 with both (six runs each).
+    Threads the DDS middleware starts inherit it; the niceness is restored afterwards.
+    """
+    try:
+        os.nice(-10)
+        raised = True
+    except OSError:
+        raised = False
+    yield
+    if raised:
+        os.nice(10)
+
+
+@pytest.fixture
 def processes(tmp_path):
     _skip_without(NODES)
     print('scripts: ' + ', '.join(_script(n) for n in NODES))
@@ -118,8 +144,8 @@ class Probe(Node):
         self.create_subscription(Odometry, 'odom', lambda m: self._count('odom'), SENSOR_QOS)
         self.create_subscription(PointCloud2, 'lines/normals', lambda m: self._count('normals'),
                                  SENSOR_QOS)
-        self.create_subscription(PointCloud2, 'lines/estimates', self._est, OUT_QOS)
-        self.create_subscription(PointCloud2, 'ground_truth/lines', self._truth, OUT_QOS)
+        self.create_subscription(PointCloud2, 'lines/estimates', self._est, PROBE_RECORD)
+        self.create_subscription(PointCloud2, 'ground_truth/lines', self._truth, PROBE_RECORD)
         self.create_subscription(DiagnosticArray, 'active_sfm/status', self._status, OUT_QOS)
 
     def _count(self, k):
@@ -167,7 +193,7 @@ def _set(ex, client, name, value):
     return fut.result().results[0]
 
 
-def test_separate_processes_flow_param_change_and_shutdown(processes):
+def test_separate_processes_flow_param_change_and_shutdown(probe_priority, processes):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
@@ -191,7 +217,7 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         t_est = max(probe.est)
         assert _spin(ex, 60.0, lambda: max(probe.est) - t_est >= 8.0), max(probe.est) - t_est
         err = probe.errors()
-        assert len(err) > 100
+        assert len(err) > 100, (probe.n, len(probe.truth), len(probe.est))
         first, last = err[:15, 1].mean(), err[-15:, 1].mean()
         print(f'processes: counts {probe.n}, error first 0.5 s {first:.3g}, '
               f'last 0.5 s {last:.3g}')
@@ -199,9 +225,9 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         # runtime change of alpha: applied ...
         r = _set(ex, client, 'alpha', 500.0)
         assert r.successful, r.reason
-        n0 = len(probe.status)
-        assert _spin(ex, 5.0, lambda: len(probe.status) > n0 + 3)
-        assert float(probe.status[-1]['alpha']) == pytest.approx(500.0)
+        # (the probe may be behind: wait for the status that shows it, bounded)
+        assert _spin(ex, 20.0, lambda: probe.status
+                     and float(probe.status[-1]['alpha']) == pytest.approx(500.0))
         got = client.get_parameters(['alpha'])
         _spin(ex, 5.0, got.done)
         assert got.result().values[0].double_value == 500.0
@@ -221,7 +247,7 @@ def test_separate_processes_flow_param_change_and_shutdown(processes):
         n_cmd = len(probe.cmd)
         processes['controller'].send_signal(signal.SIGINT)
         assert processes['controller'].wait(10) == 0
-        _spin(ex, 1.0)
+        _spin(ex, 10.0, lambda: len(probe.cmd) > n_cmd and probe.cmd[-1] == (0.0, 0.0, 0.0))
         assert len(probe.cmd) > n_cmd and probe.cmd[-1] == (0.0, 0.0, 0.0)
         for n in ('sim_base', 'estimator'):
             processes[n].send_signal(signal.SIGTERM)
