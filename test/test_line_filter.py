@@ -489,6 +489,29 @@ def test_near_exact_data_lower_the_twist_noise_and_noisy_normals_restore_it():
         g.set_params(adapt_twist='yes')
 
 
+def test_adapt_twist_off_stays_off_across_the_redo_of_held_messages():
+    """Turned off while a message waits on a held pose: the redo does not bring back the scale.
+
+    The redo restores the state from before the held message, lowered twist scale included;
+    with adapt_twist off the scale in use is 1 whatever that state says.
+    """
+    run = passive_run('straight', duration=2.0, seed=3)
+    f = LineFilter(run.extrinsic)
+    for kind, i in run.events:
+        if kind == 'odom':
+            f.add_odom(run.odom_t[i], run.odom_v[i], run.odom_w[i])
+        else:
+            f.add_normals(*run.normals[i])
+        if f._held is not None and f.t_normals > 1.8:
+            break
+    assert f._held is not None and f.twist_scale == TWIST_SCALE_MIN
+    f.set_params(adapt_twist=False)
+    k = next(j for kind, j in run.events if kind == 'odom' and run.odom_t[j] >= f.t_normals)
+    f.add_odom(run.odom_t[k], run.odom_v[k], run.odom_w[k])
+    assert f._held is None and f.redone > 0
+    assert f.twist_scale == 1.0
+
+
 def test_rotation_about_the_camera_centre_keeps_the_prior_uncertainty():
     """Rotation in place with the camera on the axis: no parallax, nothing to learn but h."""
     from active_sfm_lines.core.extrinsic import Extrinsic

@@ -246,7 +246,7 @@ class LineFilter:
     @property
     def twist_scale(self):
         """Factor on noise_twist^2 in use: 1, or less on near-exact data (adapt_twist)."""
-        return self._twist_scale
+        return self._twist_scale if self.adapt_twist else 1.0
 
     @property
     def C(self):
@@ -515,7 +515,7 @@ class LineFilter:
             return
         R, tt = relative(T0, T1)
         tau = _mtv(R, tt)
-        rho = self.noise_twist * math.sqrt(self._twist_scale)      # scale: of the variance
+        rho = self.noise_twist * math.sqrt(self.twist_scale)       # scale: of the variance
         factors = self.reckoner.pose_noise_factors(t0, t, rho) if rho > 0 else []
         if self.n_lines == 1:            # one line: the kernel's marginal P is the joint one
             st = self._s[0]
