@@ -81,11 +81,13 @@ def _priority():
     The loop runs on the wall clock in separate processes; on a machine loaded by other
     work (two test suites side by side) its timers starve at equal priority and it gets
     fewer messages per second of stamps. Without the right to raise priority: unchanged.
+    Returns whether it was raised.
     """
     try:
         os.nice(-10)
     except OSError:
-        pass
+        return False
+    return True
 
 
 @pytest.fixture
@@ -98,11 +100,7 @@ def probe_priority():
     priority, 242 to 259 with both (six runs each).
     Threads the DDS middleware starts inherit it; the niceness is restored afterwards.
     """
-    try:
-        os.nice(-10)
-        raised = True
-    except OSError:
-        raised = False
+    raised = _priority()
     yield
     if raised:
         os.nice(10)
