@@ -99,8 +99,6 @@ from .dead_reckoning import ODOM_HOLD, DeadReckoner, _mtv, relative
 from .extrinsic import Extrinsic
 from .geometry import check_finite
 
-_Z4 = (0.0,) * 4
-_Z44 = (_Z4,) * 4
 _BLOCKS = {}
 
 
@@ -495,7 +493,7 @@ class LineFilter:
         k = 4 * r
         self._C[k:k + 4, :] = 0.0
         self._C[:, k:k + 4] = 0.0
-        self._C[k:k + 4, k:k + 4] = np.reshape(state[P0:], (4, 4))
+        self._C[k:k + 4, k:k + 4] = np.array(state[P0:]).reshape((4, 4))
 
     def _propagate(self, t, T1):
         """Carry the valid rows from the camera at _tj to the camera at t (joint covariance).
@@ -524,22 +522,27 @@ class LineFilter:
                 self._valid[0] = False
                 self._C[:] = 0.0
             else:
-                self._C = np.reshape(st[P0:], (4, 4))
+                self._C = np.array(st[P0:]).reshape((4, 4))
             return
         N = self.n_lines
-        Fl = [_Z44] * N
-        Gl = [[_Z4] * len(factors)] * N
+        nf = len(factors)
+        Fl = [0.0] * (16 * N)            # F_r, then G_r^T (nf x 4) of each row, flat
+        Gl = [0.0] * (4 * nf * N)        # (a row not carried keeps zeros: F_r = 0 clears it)
         for r in rows:
             j = lk.propagate(self._s[r], R, tau, factors, marginal=False)
-            if j is None:                # through the camera centre: F_r = 0 clears it
+            if j is None:
                 self._valid[r] = False
-            else:
-                Fl[r], Gl[r] = j
+                continue
+            (f0, f1, f2, f3), gs = j
+            Fl[16 * r:16 * r + 16] = (*f0, *f1, *f2, *f3)
+            for k, g in enumerate(gs):
+                q = 4 * (nf * r + k)
+                Gl[q:q + 4] = g
         F = np.zeros((4 * N, 4 * N))
-        F[_block_diagonal(N)] = Fl
+        F[_block_diagonal(N)] = np.array(Fl).reshape((N, 4, 4))
         C = F @ self._C @ F.T
         if factors:
-            G = np.reshape(Gl, (N, -1, 4)).transpose(0, 2, 1).reshape(4 * N, -1)
+            G = np.array(Gl).reshape((N, nf, 4)).transpose(0, 2, 1).reshape(4 * N, nf)
             C += (G * [v for v, _ in factors]) @ G.T
         self._C = C
 
@@ -556,17 +559,15 @@ class LineFilter:
             if not lk.finite(s):
                 return True
             self._s[0] = s
-            self._C[:] = np.reshape(s[P0:], (4, 4))
+            self._C[:] = np.array(s[P0:]).reshape((4, 4))
             return False
-        rows = np.array([r for r, _, _ in upd])
-        sel = np.empty(2 * m, np.int64)
-        sel[0::2] = 4 * rows + 1
-        sel[1::2] = 4 * rows
-        coef = np.empty(2 * m)
-        coef[0::2] = [res[0] for _, res, _ in upd]
-        coef[1::2] = -coef[0::2]
-        r = np.array([x for _, (_, ra, rb), _ in upd for x in (ra, rb)])
-        W = self._C[:, sel] * coef                      # C H^T, H = coef e_sel^T
+        sel, coef, res = [], [], []      # H = coef e_sel^T: rows a e_{4r+1}, -a e_{4r}
+        for r, (a, ra, rb), _ in upd:
+            sel += (4 * r + 1, 4 * r)
+            coef += (a, -a)
+            res += (ra, rb)
+        sel, coef, r = np.array(sel), np.array(coef), np.array(res)
+        W = self._C[:, sel] * coef                      # C H^T
         S = W[sel] * coef[:, None]
         S.flat[::2 * m + 1] += var_h
         try:
@@ -587,8 +588,7 @@ class LineFilter:
     def _mirror(self):
         """Copy the joint covariance's diagonal blocks into the rows' states (marginal P)."""
         n = len(self._s)
-        ar = np.arange(n)
-        blocks = self._C.reshape(n, 4, n, 4)[ar, :, ar, :].reshape(n, 16).tolist()
+        blocks = self._C[_block_diagonal(n)].reshape(n, 16).tolist()
         for st, b in zip(self._s, blocks):
             st[P0:] = b
 

@@ -91,21 +91,17 @@ def propagate(s, R, tau, factors, marginal=True):
            hB[0] * b1B[1] - hB[1] * b1B[0])
     cB1 = (b1B[0] * dB[0] + b1B[1] * dB[1] + b1B[2] * dB[2]) * il
     cB2 = (b2B[0] * dB[0] + b2B[1] * dB[1] + b2B[2] * dB[2]) * il
-    # b^T dn_j and b^T dd_j for b in (b1B, b2B, hB); xb = b x tau
-    dn, dd = [], []
-    for b in (b1B, b2B, hB):
-        xb = (b[1] * t2 - b[2] * t1, b[2] * t0 - b[0] * t2, b[0] * t1 - b[1] * t0)
-        xh = xb[0] * hh[0] + xb[1] * hh[1] + xb[2] * hh[2]
-        x1 = xb[0] * b1h[0] + xb[1] * b1h[1] + xb[2] * b1h[2]
-        x2 = xb[0] * b2h[0] + xb[1] * b2h[1] + xb[2] * b2h[2]
-        bh = b[0] * hh[0] + b[1] * hh[1] + b[2] * hh[2]
-        b1 = b[0] * b1h[0] + b[1] * b1h[1] + b[2] * b1h[2]
-        b2 = b[0] * b2h[0] + b[1] * b2h[1] + b[2] * b2h[2]
-        dn.append((-b2 - c2 * xh, b1 + c1 * xh, -x1, -x2))
-        dd.append((c2 * bh, -c1 * bh, b1, b2))
-    F = (tuple(-a * il for a in dn[1]), tuple(a * il for a in dn[0]),
-         tuple((p - cB1 * q) * il for p, q in zip(dd[0], dn[2])),
-         tuple((p - cB2 * q) * il for p, q in zip(dd[1], dn[2])))
+    # b^T dn_j and b^T dd_j for b in (b1B, b2B, hB) (module docstring), written out
+    x_h, x_1, x_2, _, p_1, p_2 = _project(hB, tau, hh, b1h, b2h)
+    x_h0, x_10, x_20, q_h0, q_10, q_20 = _project(b1B, tau, hh, b1h, b2h)
+    x_h1, x_11, x_21, q_h1, q_11, q_21 = _project(b2B, tau, hh, b1h, b2h)
+    e0, e1 = -p_2 - c2 * x_h, p_1 + c1 * x_h          # b = hB: dn_0, dn_1
+    F = (((q_21 + c2 * x_h1) * il, (-q_11 - c1 * x_h1) * il, x_11 * il, x_21 * il),
+         ((-q_20 - c2 * x_h0) * il, (q_10 + c1 * x_h0) * il, -x_10 * il, -x_20 * il),
+         ((c2 * q_h0 - cB1 * e0) * il, (-c1 * q_h0 - cB1 * e1) * il,
+          (q_10 + cB1 * x_1) * il, (q_20 + cB1 * x_2) * il),
+         ((c2 * q_h1 - cB2 * e0) * il, (-c1 * q_h1 - cB2 * e1) * il,
+          (q_11 + cB2 * x_1) * il, (q_21 + cB2 * x_2) * il))
     if not marginal:
         gs = _noise_columns(factors, b1B, b2B, hB, dB, cB1, cB2, il)
         s[0:11] = (*hB, *b1B, *b2B, cB1, cB2)
@@ -147,6 +143,16 @@ def propagate(s, R, tau, factors, marginal=True):
     s[0:11] = (*hB, *b1B, *b2B, cB1, cB2)
     s[P0:P0 + 16] = Pn
     return F, gs
+
+
+def _project(b, tau, hh, b1h, b2h):
+    """(b x tau)^T (hh, b1h, b2h) and b^T (hh, b1h, b2h): the terms of F for one b."""
+    b0, b1, b2 = b
+    t0, t1, t2 = tau
+    x0, x1, x2 = b1 * t2 - b2 * t1, b2 * t0 - b0 * t2, b0 * t1 - b1 * t0
+    return (x0 * hh[0] + x1 * hh[1] + x2 * hh[2], x0 * b1h[0] + x1 * b1h[1] + x2 * b1h[2],
+            x0 * b2h[0] + x1 * b2h[1] + x2 * b2h[2], b0 * hh[0] + b1 * hh[1] + b2 * hh[2],
+            b0 * b1h[0] + b1 * b1h[1] + b2 * b1h[2], b0 * b2h[0] + b1 * b2h[1] + b2 * b2h[2])
 
 
 def _noise_columns(factors, b1B, b2B, hB, dB, cB1, cB2, il):
