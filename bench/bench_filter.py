@@ -1,6 +1,6 @@
 """Benchmark of the line filter: cost per line per normals message (3 lines, 30 Hz).
 
-Run: python bench/bench_filter.py [--rounds N]   (prints a Markdown table; about 20 s)
+Run: python bench/bench_filter.py [--rounds N] [--against TREE]   (a Markdown table; about 20 s)
 
 A passive 12 s run (sim.passive, straight drive, odometry 50 Hz, h noise 5e-4 rad, twist
 noise 2 %) is simulated once; then, for each round, a fresh :class:`LineFilter` is fed the
@@ -9,11 +9,20 @@ pose-noise covariance, three propagations and updates, the outputs with one batc
 eigvalsh) and every ``add_odom`` call is timed with perf_counter. Cost per line = cost of the
 message / 3. The machine is a shared VM: the table gives the median and p95 of the fastest
 round and of all rounds, and the process CPU time per message.
+
+``--against TREE`` (another checkout of this repository, e.g. a ``git worktree`` of an older
+commit): that tree's LineFilter is imported beside this one (under another package name, its
+own modules with it) and the two are timed in alternate rounds in this process, so that both
+see the same machine. The shared VM's speed changes several times over within minutes, so a
+ratio measured this way is far steadier than two runs' absolute figures; it is what converts a
+figure measured on one day into another day's.
 """
 
 import argparse
+import importlib
 import os
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -24,9 +33,9 @@ from active_sfm_lines.core.line_filter import LineFilter  # noqa: E402
 from active_sfm_lines.sim.passive import passive_run  # noqa: E402
 
 
-def timed_round(run):
+def timed_round(run, cls=LineFilter):
     """Per-call wall times (s) of add_normals and add_odom, and CPU time per normals message."""
-    f = LineFilter(run.extrinsic, noise_h=5e-4, noise_twist=0.02)
+    f = cls(run.extrinsic, noise_h=5e-4, noise_twist=0.02)
     tn, to = [], []
     c0 = time.process_time()
     for kind, i in run.events:
@@ -42,10 +51,42 @@ def timed_round(run):
     return np.array(tn[1:]), np.array(to), cpu      # the first message only starts lines
 
 
+def other_line_filter(tree):
+    """Import the LineFilter of checkout ``tree`` as package ``bench_ref`` (a symlink)."""
+    pkg = os.path.join(os.path.abspath(tree), 'active_sfm_lines')
+    if not os.path.isfile(os.path.join(pkg, 'core', 'line_filter.py')):
+        raise SystemExit(f'--against: no active_sfm_lines/core/line_filter.py under {tree}')
+    d = tempfile.mkdtemp(prefix='bench_filter_')
+    os.symlink(pkg, os.path.join(d, 'bench_ref'))
+    sys.path.insert(0, d)
+    return importlib.import_module('bench_ref.core.line_filter').LineFilter
+
+
+def against(run, tree, rounds, n_lines):
+    """Alternate rounds of this tree's filter and of ``tree``'s; print both and their ratio."""
+    other = other_line_filter(tree)
+    med = {'this': [], 'other': []}
+    for _ in range(rounds):
+        med['this'].append(np.median(timed_round(run)[0]) * 1e6 / n_lines)
+        med['other'].append(np.median(timed_round(run, other)[0]) * 1e6 / n_lines)
+    this, oth = np.array(med['this']), np.array(med['other'])
+    ratio = this / oth
+    print(f'\nalternate rounds against {tree} (median per line per normals message, us):\n')
+    print('| filter | fastest round | median round |')
+    print('| --- | --- | --- |')
+    print(f'| this tree | {this.min():.1f} | {np.median(this):.1f} |')
+    print(f'| {tree} | {oth.min():.1f} | {np.median(oth):.1f} |')
+    print(f'\nratio this / other: {np.median(ratio):.2f} median over rounds '
+          f'({ratio.min():.2f} to {ratio.max():.2f}); fastest rounds {this.min() / oth.min():.2f}')
+    return np.median(ratio)
+
+
 def main(argv=None):
     """Print the benchmark table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--rounds', type=int, default=7)
+    ap.add_argument('--against', metavar='TREE',
+                    help='another checkout to time in alternate rounds (module docstring)')
     a = ap.parse_args(argv)
     run = passive_run('straight', duration=12.0, seed=0, odom_noise=0.02, normal_noise=5e-4)
     n_lines = len(run.normals[0][1])
@@ -70,6 +111,8 @@ def main(argv=None):
     cpu = np.median([r[2] for r in rounds])
     print(f'| CPU time per normals message incl. its share of odometry, median round | '
           f'{cpu * us:.1f} | |')
+    if a.against:
+        against(run, a.against, a.rounds, n_lines)
     return np.median(alln) / n_lines
 
 
