@@ -526,8 +526,9 @@ class LineFilter:
             return
         N = self.n_lines
         nf = len(factors)
-        Fl = [0.0] * (16 * N)            # F_r, then G_r^T (nf x 4) of each row, flat
-        Gl = [0.0] * (4 * nf * N)        # (a row not carried keeps zeros: F_r = 0 clears it)
+        Fl = [0.0] * (16 * N)            # F_r of each row, flat: one conversion to numpy
+        Gl = [0.0] * (4 * nf * N)        # G_r m_j of each row and factor, flat
+        # a row not carried keeps zeros: F_r = 0 (and G_r = 0) clears it
         for r in rows:
             j = lk.propagate(self._s[r], R, tau, factors, marginal=False)
             if j is None:
