@@ -11,19 +11,22 @@ message / 3. The machine is a shared VM: the table gives the median and p95 of t
 round and of all rounds, and the process CPU time per message.
 
 ``--against TREE`` (another checkout of this repository, e.g. a ``git worktree`` of an older
-commit): that tree's LineFilter is imported beside this one (under another package name, its
-own modules with it) and the two are timed in alternate rounds in this process, so that both
+commit): that tree's LineFilter is imported beside this one (under a package name of its own,
+its own modules with it) and the two are timed in alternate rounds in this process, so that both
 see the same machine. The shared VM's speed changes several times over within minutes, so a
 ratio measured this way is far steadier than two runs' absolute figures; it is what converts a
 figure measured on one day into another day's.
 """
 
 import argparse
+import atexit
 import importlib
 import os
+import shutil
 import sys
 import tempfile
 import time
+import uuid
 
 import numpy as np
 
@@ -52,14 +55,19 @@ def timed_round(run, cls=LineFilter):
 
 
 def other_line_filter(tree):
-    """Import the LineFilter of checkout ``tree`` as package ``bench_ref`` (a symlink)."""
+    """Import the LineFilter of checkout ``tree`` under a package name of its own (a symlink).
+
+    Each call gets a new name, so that two trees never share a cached module.
+    """
     pkg = os.path.join(os.path.abspath(tree), 'active_sfm_lines')
     if not os.path.isfile(os.path.join(pkg, 'core', 'line_filter.py')):
         raise SystemExit(f'--against: no active_sfm_lines/core/line_filter.py under {tree}')
     d = tempfile.mkdtemp(prefix='bench_filter_')
-    os.symlink(pkg, os.path.join(d, 'bench_ref'))
+    atexit.register(shutil.rmtree, d, True)       # the symlink only; the modules stay loaded
+    name = 'bench_ref_' + uuid.uuid4().hex[:12]
+    os.symlink(pkg, os.path.join(d, name))
     sys.path.insert(0, d)
-    return importlib.import_module('bench_ref.core.line_filter').LineFilter
+    return importlib.import_module(f'{name}.core.line_filter').LineFilter
 
 
 def against(run, tree, rounds, n_lines):
