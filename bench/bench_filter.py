@@ -70,9 +70,8 @@ def other_line_filter(tree):
     return importlib.import_module(f'{name}.core.line_filter').LineFilter
 
 
-def against(run, tree, rounds, n_lines):
-    """Alternate rounds of this tree's filter and of ``tree``'s; print both and their ratio."""
-    other = other_line_filter(tree)
+def against(run, other, tree, rounds, n_lines):
+    """Time this tree's filter and ``other`` (tree's) in alternate rounds; print the ratio."""
     med = {'this': [], 'other': []}
     for _ in range(rounds):
         med['this'].append(np.median(timed_round(run)[0]) * 1e6 / n_lines)
@@ -96,6 +95,7 @@ def main(argv=None):
     ap.add_argument('--against', metavar='TREE',
                     help='another checkout to time in alternate rounds (module docstring)')
     a = ap.parse_args(argv)
+    other = other_line_filter(a.against) if a.against else None     # a bad path: before work
     run = passive_run('straight', duration=12.0, seed=0, odom_noise=0.02, normal_noise=5e-4)
     n_lines = len(run.normals[0][1])
     rounds = [timed_round(run) for _ in range(a.rounds)]
@@ -120,7 +120,7 @@ def main(argv=None):
     print(f'| CPU time per normals message incl. its share of odometry, median round | '
           f'{cpu * us:.1f} | |')
     if a.against:
-        against(run, a.against, a.rounds, n_lines)
+        against(run, other, a.against, a.rounds, n_lines)
     return np.median(alln) / n_lines
 
 

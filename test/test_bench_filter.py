@@ -46,7 +46,7 @@ def test_against_times_the_same_messages_through_both_filters(bench, capsys):
     other = bench.other_line_filter(ROOT)
     tn, to, cpu = bench.timed_round(run, other)
     assert len(tn) == len(run.normals) - 1 and len(to) == len(run.odom_t) and cpu > 0
-    ratio = bench.against(run, ROOT, 2, 3)
+    ratio = bench.against(run, other, ROOT, 2, 3)
     out = capsys.readouterr().out
     assert 'ratio this / other' in out and '| this tree |' in out
     assert np.isfinite(ratio) and ratio > 0
