@@ -536,9 +536,7 @@ class LineFilter:
                 continue
             (f0, f1, f2, f3), gs = j
             Fl[16 * r:16 * r + 16] = (*f0, *f1, *f2, *f3)
-            for k, g in enumerate(gs):
-                q = 4 * (nf * r + k)
-                Gl[q:q + 4] = g
+            Gl[4 * nf * r:4 * nf * (r + 1)] = [x for g in gs for x in g]
         F = np.zeros((4 * N, 4 * N))
         F[_block_diagonal(N)] = np.array(Fl).reshape((N, 4, 4))
         C = F @ self._C @ F.T
@@ -563,8 +561,8 @@ class LineFilter:
             self._C[:] = np.array(s[P0:]).reshape((4, 4))
             return False
         sel, coef, res = [], [], []      # H = coef e_sel^T: rows a e_{4r+1}, -a e_{4r}
-        for r, (a, ra, rb), _ in upd:
-            sel += (4 * r + 1, 4 * r)
+        for row, (a, ra, rb), _ in upd:
+            sel += (4 * row + 1, 4 * row)
             coef += (a, -a)
             res += (ra, rb)
         sel, coef, r = np.array(sel), np.array(coef), np.array(res)
