@@ -52,8 +52,9 @@ estimator:
     # (guards against a noise_h set too small) [0 .. 3.15]
     gate_angle: 0.01
     # filter: lower the twist noise (down to 1e-4 of noise_twist^2) while the normals agree
-    # with the predictions 10 times better than noise_h says (near-exact data; a CUSUM test
-    # of the NIS); it returns to noise_twist as soon as they do not
+    # with the predictions 10 times better than the model says and than the twist noise alone
+    # would allow (near-exact odometry; two CUSUM tests); it returns to noise_twist as soon
+    # as the normals fit the model
     adapt_twist: true
     # longest RK4 sub-step (s) [0.0001 .. 0.1, read-only]
     max_substep: 0.034

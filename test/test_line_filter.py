@@ -403,6 +403,31 @@ def test_without_adaptation_exact_data_leave_the_filter_forgetting(noise_free):
     assert np.all(r['default'] < r['not_adapted'])
 
 
+def test_exact_normals_do_not_make_noisy_odometry_look_exact():
+    """Normals far better than noise_h (exact), odometry as noisy as noise_twist (2 %).
+
+    The innovations are small against noise_h, as on exact data; they are not small against
+    the twist noise's own part of them, so the twist-part test keeps the twist noise. Seed 1 of
+    the four bags, node defaults: measured mean NEES 1.35 and RMS error 0.0118 (adapt_twist
+    off: 1.09 and 0.0100). With the NIS test alone (before the twist-part test) the filter
+    lowered the twist noise on every bag but the creep's first seconds and ended at NEES 24.4
+    and RMS error 0.026.
+    """
+    E, N = {True: [], False: []}, {True: [], False: []}
+    for bag in BAGS:
+        run = passive_run(bag, seed=1, odom_noise=0.02, normal_noise=0.0)
+        for adapt in (True, False):
+            f = LineFilter(run.extrinsic, adapt_twist=adapt)
+            o = run.feed(f)[-1]
+            _, ids, d, l, h = run.truth[-1]
+            rows = [f._ids.index(int(i)) for i in o['ids']]
+            E[adapt].append(line_error(d, l, h, o['d'], o['l'], o['h']))
+            N[adapt].append(nees(f.Q[rows], f.c[rows], f.P[rows], d, l, h))
+    rms = {a: np.sqrt(np.mean(np.square(E[a]))) for a in E}
+    assert np.mean(N[True]) <= 2 * 4, N                   # item 5's upper bound
+    assert rms[True] <= 1.5 * rms[False], rms
+
+
 @pytest.fixture(scope='module')
 def noisy():
     out = {}

@@ -49,18 +49,31 @@ Model
 * Near-exact data (``adapt_twist``, default on): told of 2 % twist noise, the filter forgets
   at the rate that noise implies, and data more exact than that cannot tell it otherwise
   through the state alone: on the noise-free passive bags it stayed up to 5.9x from the
-  batch's least squares. So a CUSUM test (Page 1954) runs on the NIS of the updated normals:
-  each adds the log-likelihood ratio of "NIS scaled by :data:`EXACT_SCALE`" (normals 10 times
-  closer to the predictions than noise_h says) against the model's chi-square (2 dof); while
-  the sum reaches :data:`EXACT_EVIDENCE` (20: a few consecutive messages of three lines) the
-  twist-noise variance is multiplied by :data:`TWIST_STEP` per message down to
-  :data:`TWIST_SCALE_MIN` of noise_twist^2; below it the variance is noise_twist^2 again at
-  once (the safe side). One normal consistent with the model (NIS 1 gives -45) cancels the
-  evidence of about ten near-exact ones (the sum is capped at twice EXACT_EVIDENCE), so the
-  filter returns to noise_twist within a message or two once the data are noisy. The noisy
-  bags (whose noise the model matches) and the closed loop (normals 2e-4 rad against noise_h
-  5e-4, NIS about 0.3) never trigger it; a noise_h set 10 times too large would, and the
-  filter would then trust the odometry more than it should.
+  batch's least squares. So two CUSUM tests (Page 1954) run on the updated normals, each
+  summing log-likelihood ratios capped at twice :data:`EXACT_EVIDENCE` (20):
+
+  1. the NIS test: "NIS scaled by :data:`EXACT_SCALE`" (normals 10 times closer to the
+     predictions than the model's S says) against the model's chi-square (2 dof);
+  2. the twist-part test: the residual against s I and against EXACT_SCALE s I, s the part of
+     S that this message's twist noise alone makes (its h block H G Q G^T H^T at noise_twist
+     itself, mean per tangent axis). When the odometry is as noisy as noise_twist says, the
+     innovations are at least that large whatever the normals' noise; the NIS test alone
+     cannot tell "normals better than noise_h" from "odometry better than noise_twist".
+
+  While both sums are at least EXACT_EVIDENCE the twist-noise variance is multiplied by
+  :data:`TWIST_STEP` per message down to :data:`TWIST_SCALE_MIN` of noise_twist^2 (a step
+  of 0.1: with 0.8 the rotation in place ended 2.2 to 4.9x from the batch, as the twist-part
+  test starts the lowering later than the NIS test alone did, at 1.07 s instead of 0.3 s);
+  while only the NIS test is, it is held; when the NIS test falls below, it is noise_twist^2
+  again at once (the safe side: one normal consistent with the model, NIS 1, gives -45). The
+  twist-part test is held, not obeyed, once the scale is down: where the motion reverses its
+  twist part vanishes while the dead-reckoning's own error does not, and restoring the
+  variance there cost the noise-free rotation in place up to 40x the batch. On exact data it
+  lowers the scale from the 11th to 33rd message (0.33 to 1.07 s) and is at the floor from
+  0.5 to 1.2 s. The noisy bags and the closed loop (normals 2e-4 rad against noise_h 5e-4)
+  never trigger it; with exact normals (noise_h far too large) and 2 % odometry the
+  twist-part test keeps it at 1 where the NIS test alone made the filter overconfident (mean
+  NEES 24 on the passive bags, test_line_filter.py).
 * Chart updates: one joint update per message, delta = K r for every line (the measured
   lines' residuals r stacked), (Q, c) <- retract(Q, c, delta), C <- C - K S K^T. The
   reported covariance of a line (``cov``, ``P``) is its diagonal block of C.
@@ -102,6 +115,11 @@ from .geometry import check_finite
 _BLOCKS = {}
 
 
+def _h_trace(factors, gs):
+    """Trace of the h block (chart coordinates 0, 1) of sum_j var_j g_j g_j^T."""
+    return sum(v * (g[0] * g[0] + g[1] * g[1]) for (v, _), g in zip(factors, gs))
+
+
 def _block_diagonal(n):
     """Index of the entries of n 4x4 diagonal blocks of a (4n, 4n) array, block-major."""
     if n not in _BLOCKS:
@@ -117,12 +135,12 @@ GATE_RESTART = 3
 #: docstring).
 PRIOR_CHI_SCALE = 10.0
 
-#: Near-exact data (see the module docstring): the NIS scale of the alternative hypothesis
-#: (innovations 10 times smaller than noise_h says), the log-likelihood ratio at which it is
-#: taken, the factor on the twist-noise variance per message while it is, and its floor.
+#: Near-exact data (see the module docstring): the variance scale of the tests' alternative
+#: hypothesis (innovations 10 times smaller), the log-likelihood ratio at which it is taken,
+#: the factor on the twist-noise variance per message while both tests take it, and its floor.
 EXACT_SCALE = 0.01
 EXACT_EVIDENCE = 20.0
-TWIST_STEP = 0.8
+TWIST_STEP = 0.1
 TWIST_SCALE_MIN = 1e-4
 
 
@@ -149,6 +167,7 @@ class LineFilter:
         self._tj = None         # stamp of the rows' common camera frame
         self._Tj = None         # dead-reckoned camera pose at _tj (R9, p3), or None
         self._held = None       # (state before, [messages]) processed with a held pose
+        self._ptw = {}          # per row carried to the latest message: h trace of G Q G^T
         self._adapt_reset()
         self.t_normals = None
         self.redone = 0         # lines of messages re-applied once the odometry covered them
@@ -168,6 +187,7 @@ class LineFilter:
 
     def _adapt_reset(self):
         self._cusum = 0.0       # log-likelihood ratio for near-exact data (CUSUM, >= 0)
+        self._cusum_tw = 0.0    # the same for the twist-part test (see _adapt)
         self._twist_scale = 1.0  # factor on noise_twist^2 (see 'Near-exact data')
 
     def set_params(self, noise_h=None, noise_twist=None, initial_depth=None, prior_chi=None,
@@ -265,11 +285,11 @@ class LineFilter:
     def _snapshot(self):
         return ([list(x) for x in self._s], list(self._ids), list(self._t), list(self._valid),
                 list(self._rej), self._C.copy(), self._tj, self._Tj, self._cusum,
-                self._twist_scale)
+                self._cusum_tw, self._twist_scale)
 
     def _redo(self):
         """Restore the state before the first held message and process the held ones again."""
-        (S, ids, ts, valid, rej, C, self._tj, self._Tj, self._cusum,
+        (S, ids, ts, valid, rej, C, self._tj, self._Tj, self._cusum, self._cusum_tw,
          self._twist_scale), msgs = self._held
         self._s, self._ids, self._t, self._valid, self._rej, self._C = S, ids, ts, valid, rej, C
         self._held = None
@@ -415,7 +435,7 @@ class LineFilter:
         rejected = [False] * len(idl)
         upd = []
         var_h = self.noise_h ** 2
-        nis_used = []
+        nis_used, llr = [], []           # per updated normal: the near-exact tests (_adapt)
         for j, r in enumerate(rows):
             if new[j]:                   # a new line's prior is its normal
                 continue
@@ -437,9 +457,11 @@ class LineFilter:
             self._rej[r] = 0
             upd.append((r, res, hl[j]))
             nis_used.append(nis[j])
+            if self.adapt_twist and not reset[j] and r in self._ptw:   # restarted: r = 0
+                llr.append(self._exact_llr(r, a, ra, rb))
         failed = bool(upd) and self._update(upd)
         if upd and not failed and self.adapt_twist:
-            self._adapt(nis_used)
+            self._adapt(nis_used, llr)
         if failed:                       # never NaN downstream: restart what was measured
             self._C[:] = 0.0
             self._valid = [False] * len(self._ids)
@@ -450,21 +472,40 @@ class LineFilter:
             self._mirror()
         return rows, new, reset, innovation, nis, rejected
 
-    def _adapt(self, nis):
-        """Lower the twist noise while the innovations say the data are near exact.
+    def _exact_llr(self, r, a, ra, rb):
+        """Log-likelihood ratio of one normal's residual (ra, rb) for the twist-part test.
 
-        A CUSUM test (Page 1954) of the NIS of this update's normals (chi-square, 2 dof, when
-        the model holds) against NIS scaled by EXACT_SCALE (normals EXACT_SCALE^(1/2) times
-        as far from the predictions as noise_h says). See the module docstring, 'Near-exact
-        data'.
+        The residual against s I, s the mean variance per tangent axis of the h block of this
+        message's twist noise H G Q G^T H^T at noise_twist itself, or against EXACT_SCALE s.
+        When the model's twist noise is right, the innovation covariance is at least that part
+        of it, whatever the normals' noise: only residuals much smaller than the twist noise
+        alone would make them say that it is too large.
+        """
+        v = 0.5 * a * a * self._ptw[r] / self._twist_scale    # H = a [e_1, -e_0]^T
+        m = (ra * ra + rb * rb) / v
+        c = EXACT_SCALE                  # 2 dof: -log c - m (1 / c - 1) / 2
+        return -math.log(c) - 0.5 * (1.0 / c - 1.0) * m
+
+    def _adapt(self, nis, llrs):
+        """Lower the twist noise while the innovations say the odometry is near exact.
+
+        Two CUSUM tests (Page 1954) of near-exact data: ``nis``, the NIS of this update's
+        normals against the model's S (the data are closer to the predictions than the model
+        says), and ``llrs``, the twist-part test of :meth:`_exact_llr` (closer than the twist
+        noise alone would allow, so it is the odometry that is better than stated, not the
+        normals). The scale is lowered while both hold, held while only the first does, and
+        1 again at once when the first fails (the safe side). See the module docstring,
+        'Near-exact data'.
         """
         c = EXACT_SCALE                  # per normal: -log c - NIS (1 / c - 1) / 2
         llr = -len(nis) * math.log(c) - 0.5 * (1.0 / c - 1.0) * sum(nis)
-        self._cusum = min(max(self._cusum + llr, 0.0), 2.0 * EXACT_EVIDENCE)
-        if self._cusum >= EXACT_EVIDENCE:
-            self._twist_scale = max(self._twist_scale * TWIST_STEP, TWIST_SCALE_MIN)
-        else:                            # the model's noise: at once, the safe side
+        cap = 2.0 * EXACT_EVIDENCE
+        self._cusum = min(max(self._cusum + llr, 0.0), cap)
+        self._cusum_tw = min(max(self._cusum_tw + sum(llrs), 0.0), cap)
+        if self._cusum < EXACT_EVIDENCE:     # the model's noise: at once, the safe side
             self._twist_scale = 1.0
+        elif self._cusum_tw >= EXACT_EVIDENCE:
+            self._twist_scale = max(self._twist_scale * TWIST_STEP, TWIST_SCALE_MIN)
 
     def _append(self, i, state, t):
         r = len(self._ids)
@@ -504,6 +545,7 @@ class LineFilter:
         """
         t0, T0 = self._tj, self._Tj
         self._tj, self._Tj = t, T1
+        self._ptw = {}                   # per carried row: the h trace of its G Q G^T
         rows = [r for r, v in enumerate(self._valid) if v]
         if not rows:
             return
@@ -518,11 +560,13 @@ class LineFilter:
         if self.n_lines == 1:            # one line: the kernel's marginal P is the joint one
             st = self._s[0]
             st[P0:] = self._C.ravel().tolist()
-            if lk.propagate(st, R, tau, factors) is None:
+            j = lk.propagate(st, R, tau, factors)
+            if j is None:
                 self._valid[0] = False
                 self._C[:] = 0.0
             else:
                 self._C = np.array(st[P0:]).reshape((4, 4))
+                self._keep_ptw(0, factors, j[1])
             return
         N = self.n_lines
         nf = len(factors)
@@ -535,6 +579,7 @@ class LineFilter:
                 self._valid[r] = False
                 continue
             (f0, f1, f2, f3), gs = j
+            self._keep_ptw(r, factors, gs)
             Fl[16 * r:16 * r + 16] = (*f0, *f1, *f2, *f3)
             Gl[4 * nf * r:4 * nf * (r + 1)] = [x for g in gs for x in g]
         F = np.zeros((4 * N, 4 * N))
@@ -544,6 +589,12 @@ class LineFilter:
             G = np.array(Gl).reshape((N, nf, 4)).transpose(0, 2, 1).reshape(4 * N, nf)
             C += (G * [v for v, _ in factors]) @ G.T
         self._C = C
+
+    def _keep_ptw(self, r, factors, gs):
+        """Keep the h trace of row r's twist noise in this message, if any (see _exact_llr)."""
+        p = _h_trace(factors, gs)
+        if p > 0.0:
+            self._ptw[r] = p
 
     def _update(self, upd):
         """Joint Kalman update of all rows with the measured normals upd [(row, measure, h)].

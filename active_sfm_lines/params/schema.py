@@ -186,8 +186,9 @@ ESTIMATOR_CORE = (
           '(guards against a noise_h set too small)', 0.0, 3.15),
     Param('adapt_twist', _arg(LineFilter, 'adapt_twist'),
           'filter: lower the twist noise (down to 1e-4 of noise_twist^2) while the normals '
-          'agree with the predictions 10 times better than noise_h says (near-exact data; a '
-          'CUSUM test of the NIS); it returns to noise_twist as soon as they do not'),
+          'agree with the predictions 10 times better than the model says and than the twist '
+          'noise alone would allow (near-exact odometry; two CUSUM tests); it returns to '
+          'noise_twist as soon as the normals fit the model'),
     Param('max_substep', _arg(Estimator, 'max_substep'), 'longest RK4 sub-step (s)',
           1e-4, 0.1, read_only=True),
     Param('odom_smoothing', _arg(Estimator, 'odom_smoothing'),
