@@ -385,8 +385,8 @@ def test_noise_free_filter_with_exact_odometry_reproduces_the_batch(noise_free):
 def test_noise_free_filter_with_default_parameters_within_3x_of_batch_and_5e_4(noise_free):
     """The defaults (noise_h 5e-4, noise_twist 0.02, adapt_twist on) on exact data.
 
-    Measured 0.88 to 1.04 of the batch on every line. The CUSUM test of the NIS lowers the
-    twist noise within the first messages (see the next test).
+    Measured 0.75 to 1.33 of the batch on every line (largest 4.5e-4, the rotation's id 2).
+    The two CUSUM tests lower the twist noise within 0.5 to 1.2 s (see the tests below).
     """
     for bag, r in noise_free.items():
         assert np.all(r['default'] <= 3 * r['batch']), (bag, r)
