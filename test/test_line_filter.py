@@ -428,6 +428,21 @@ def test_exact_normals_do_not_make_noisy_odometry_look_exact():
     assert rms[True] <= 1.5 * rms[False], rms
 
 
+def test_normals_ten_times_better_than_noise_h_keep_the_twist_noise():
+    """Normals of 5e-5 rad (noise_h 5e-4) and 2 % odometry: the twist scale stays 1 throughout.
+
+    Their noise is above the twist noise's part of the innovations, so the twist-part test
+    never agrees. With the NIS test alone the four bags (seed 3) ended at twist scales 1e-4 to
+    4e-3 and 6.4 times the RMS error of adapt_twist off (bench/adapt_twist_grid.py).
+    """
+    for bag in BAGS:
+        run = passive_run(bag, seed=3, odom_noise=0.02, normal_noise=5e-5)
+        f = LineFilter(run.extrinsic)
+        scales = []
+        _feed_edited(run, f, lambda t, ids, h: (scales.append(f.twist_scale), (ids, h))[1])
+        assert f.twist_scale == 1.0 and set(scales) == {1.0}, (bag, min(scales))
+
+
 @pytest.fixture(scope='module')
 def noisy():
     out = {}
