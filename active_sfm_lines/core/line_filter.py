@@ -457,7 +457,7 @@ class LineFilter:
             self._rej[r] = 0
             upd.append((r, res, hl[j]))
             nis_used.append(nis[j])
-            if self.adapt_twist and not reset[j] and r in self._ptw:   # restarted: r = 0
+            if self.adapt_twist and not reset[j] and r in self._ptw:   # restarted: residual 0
                 llr.append(self._exact_llr(r, a, ra, rb))
         failed = bool(upd) and self._update(upd)
         if upd and not failed and self.adapt_twist:
