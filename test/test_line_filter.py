@@ -417,12 +417,9 @@ def test_exact_normals_do_not_make_noisy_odometry_look_exact():
     for bag in BAGS:
         run = passive_run(bag, seed=1, odom_noise=0.02, normal_noise=0.0)
         for adapt in (True, False):
-            f = LineFilter(run.extrinsic, adapt_twist=adapt)
-            o = run.feed(f)[-1]
-            _, ids, d, l, h = run.truth[-1]
-            rows = [f._ids.index(int(i)) for i in o['ids']]
-            E[adapt].append(line_error(d, l, h, o['d'], o['l'], o['h']))
-            N[adapt].append(nees(f.Q[rows], f.c[rows], f.P[rows], d, l, h))
+            e, ne, _, _ = _filter(run, {'adapt_twist': adapt})
+            E[adapt].append(e)
+            N[adapt].append(ne)
     rms = {a: np.sqrt(np.mean(np.square(E[a]))) for a in E}
     assert np.mean(N[True]) <= 2 * 4, N                   # item 5's upper bound
     assert rms[True] <= 1.5 * rms[False], rms
@@ -437,10 +434,7 @@ def test_normals_ten_times_better_than_noise_h_keep_the_twist_noise():
     """
     for bag in BAGS:
         run = passive_run(bag, seed=3, odom_noise=0.02, normal_noise=5e-5)
-        f = LineFilter(run.extrinsic)
-        scales = []
-        _feed_edited(run, f, lambda t, ids, h: (scales.append(f.twist_scale), (ids, h))[1])
-        assert f.twist_scale == 1.0 and set(scales) == {1.0}, (bag, min(scales))
+        assert _filter(run, {})[3] == 1.0, bag      # the smallest scale after any message
 
 
 @pytest.fixture(scope='module')

@@ -120,6 +120,12 @@ def _h_trace(factors, gs):
     return sum(v * (g[0] * g[0] + g[1] * g[1]) for (v, _), g in zip(factors, gs))
 
 
+def _exact_llr(m):
+    """Log-likelihood ratio of normalised squares m (2 dof): scaled by EXACT_SCALE or not."""
+    c = EXACT_SCALE                      # per normal: -log c - m (1 / c - 1) / 2
+    return -len(m) * math.log(c) - 0.5 * (1.0 / c - 1.0) * sum(m)
+
+
 def _block_diagonal(n):
     """Index of the entries of n 4x4 diagonal blocks of a (4n, 4n) array, block-major."""
     if n not in _BLOCKS:
@@ -435,7 +441,7 @@ class LineFilter:
         rejected = [False] * len(idl)
         upd = []
         var_h = self.noise_h ** 2
-        nis_used, llr = [], []           # per updated normal: the near-exact tests (_adapt)
+        nis_used, nis_tw = [], []        # per updated normal: the near-exact tests (_adapt)
         for j, r in enumerate(rows):
             if new[j]:                   # a new line's prior is its normal
                 continue
@@ -458,10 +464,10 @@ class LineFilter:
             upd.append((r, res, hl[j]))
             nis_used.append(nis[j])
             if self.adapt_twist and not reset[j] and r in self._ptw:   # restarted: residual 0
-                llr.append(self._exact_llr(r, a, ra, rb))
+                nis_tw.append(self._twist_nis(r, a, ra, rb))
         failed = bool(upd) and self._update(upd)
         if upd and not failed and self.adapt_twist:
-            self._adapt(nis_used, llr)
+            self._adapt(nis_used, nis_tw)
         if failed:                       # never NaN downstream: restart what was measured
             self._C[:] = 0.0
             self._valid = [False] * len(self._ids)
@@ -472,36 +478,33 @@ class LineFilter:
             self._mirror()
         return rows, new, reset, innovation, nis, rejected
 
-    def _exact_llr(self, r, a, ra, rb):
-        """Log-likelihood ratio of one normal's residual (ra, rb) for the twist-part test.
+    def _twist_nis(self, r, a, ra, rb):
+        """Normalised square of one normal's residual (ra, rb) for the twist-part test.
 
         The residual against s I, s the mean variance per tangent axis of the h block of this
-        message's twist noise H G Q G^T H^T at noise_twist itself, or against EXACT_SCALE s.
-        When the model's twist noise is right, the innovation covariance is at least that part
-        of it, whatever the normals' noise: only residuals much smaller than the twist noise
-        alone would make them say that it is too large.
+        message's twist noise H G Q G^T H^T at noise_twist itself. When the model's twist
+        noise is right, the innovation covariance is at least that part of it, whatever the
+        normals' noise: only residuals much smaller than the twist noise alone would make them
+        say that it is too large.
         """
         v = 0.5 * a * a * self._ptw[r] / self._twist_scale    # H = a [e_1, -e_0]^T
-        m = (ra * ra + rb * rb) / v
-        c = EXACT_SCALE                  # 2 dof: -log c - m (1 / c - 1) / 2
-        return -math.log(c) - 0.5 * (1.0 / c - 1.0) * m
+        return (ra * ra + rb * rb) / v
 
-    def _adapt(self, nis, llrs):
+    def _adapt(self, nis, nis_tw):
         """Lower the twist noise while the innovations say the odometry is near exact.
 
-        Two CUSUM tests (Page 1954) of near-exact data: ``nis``, the NIS of this update's
-        normals against the model's S (the data are closer to the predictions than the model
-        says), and ``llrs``, the twist-part test of :meth:`_exact_llr` (closer than the twist
-        noise alone would allow, so it is the odometry that is better than stated, not the
-        normals). The scale is lowered while both hold, held while only the first does, and
-        1 again at once when the first fails (the safe side). See the module docstring,
-        'Near-exact data'.
+        Two CUSUM tests (Page 1954) of near-exact data, each on normalised squares (chi-square,
+        2 dof, when the model holds) against the same scaled by EXACT_SCALE: ``nis``, the NIS
+        of this update's normals against the model's S (the data are closer to the predictions
+        than the model says), and ``nis_tw``, those of the twist-part test
+        (:meth:`_twist_nis`: closer than the twist noise alone would allow, so it is the
+        odometry that is better than stated, not the normals). The scale is lowered while both
+        hold, held while only the first does, and 1 again at once when the first fails (the
+        safe side). See the module docstring, 'Near-exact data'.
         """
-        c = EXACT_SCALE                  # per normal: -log c - NIS (1 / c - 1) / 2
-        llr = -len(nis) * math.log(c) - 0.5 * (1.0 / c - 1.0) * sum(nis)
         cap = 2.0 * EXACT_EVIDENCE
-        self._cusum = min(max(self._cusum + llr, 0.0), cap)
-        self._cusum_tw = min(max(self._cusum_tw + sum(llrs), 0.0), cap)
+        self._cusum = min(max(self._cusum + _exact_llr(nis), 0.0), cap)
+        self._cusum_tw = min(max(self._cusum_tw + _exact_llr(nis_tw), 0.0), cap)
         if self._cusum < EXACT_EVIDENCE:     # the model's noise: at once, the safe side
             self._twist_scale = 1.0
         elif self._cusum_tw >= EXACT_EVIDENCE:
@@ -566,7 +569,8 @@ class LineFilter:
                 self._C[:] = 0.0
             else:
                 self._C = np.array(st[P0:]).reshape((4, 4))
-                self._keep_ptw(0, factors, j[1])
+                if self.adapt_twist:
+                    self._keep_ptw(0, factors, j[1])
             return
         N = self.n_lines
         nf = len(factors)
@@ -579,7 +583,8 @@ class LineFilter:
                 self._valid[r] = False
                 continue
             (f0, f1, f2, f3), gs = j
-            self._keep_ptw(r, factors, gs)
+            if self.adapt_twist:         # only the near-exact test reads it
+                self._keep_ptw(r, factors, gs)
             Fl[16 * r:16 * r + 16] = (*f0, *f1, *f2, *f3)
             Gl[4 * nf * r:4 * nf * (r + 1)] = [x for g in gs for x in g]
         F = np.zeros((4 * N, 4 * N))
@@ -591,7 +596,7 @@ class LineFilter:
         self._C = C
 
     def _keep_ptw(self, r, factors, gs):
-        """Keep the h trace of row r's twist noise in this message, if any (see _exact_llr)."""
+        """Keep the h trace of row r's twist noise in this message, if any (see _twist_nis)."""
         p = _h_trace(factors, gs)
         if p > 0.0:
             self._ptw[r] = p
