@@ -44,12 +44,15 @@ def best(f, repeats):
 
 
 def breakdown(bag, params):
-    """Seconds spent reading + deserializing, in the node path (core), in the core alone."""
+    """Seconds spent reading + deserializing, in the node path (core), in the core alone.
+
+    Only the core of ``params['method']`` runs, as in the replay loop (replay_bag).
+    """
     t0 = time.perf_counter()
     with BagReader(bag) as rd:
         items = list(rd.messages(['odom', 'lines/normals', 'ground_truth/lines']))
     t_read = time.perf_counter() - t0
-    node = NodeCore(params)
+    node = NodeCore(params, both=False)
     t0 = time.perf_counter()
     for topic, _, m in items:
         if topic == 'odom':
@@ -60,7 +63,7 @@ def breakdown(bag, params):
     conv = [(topic, msgs.stamp_to_sec(m.header.stamp),
              msgs.odom_twist(m) if topic == 'odom' else msgs.cloud_to_normals(m))
             for topic, _, m in items if topic != 'ground_truth/lines']
-    core = NodeCore(params).core
+    core = NodeCore(params, both=False).core
     t0 = time.perf_counter()
     for topic, t, x in conv:
         if topic == 'odom':
@@ -78,7 +81,7 @@ def main():
     ap.add_argument('--image-duration', type=float, default=10.0, help='image bag length (s)')
     ap.add_argument('--repeats', type=int, default=3)
     ap.add_argument('--method', choices=('observer', 'filter'), default='observer',
-                    help='estimator parameter method (both cores run on every message)')
+                    help='estimator parameter method (only its core runs, as in replay)')
     ap.add_argument('--no-images', action='store_true', help='skip the image bag')
     a = ap.parse_args()
     params = estimator_params('', {'method': a.method})
@@ -107,7 +110,7 @@ def main():
               f'{v_full:.1f}x; without figures {t_nofig:.3f} s -> {dur / t_nofig:.1f}x')
         print(f'  breakdown per bag second: read+deserialize {1e3 * t_read / dur:.1f} ms, '
               f'node path (checks, conversions, core) {1e3 * t_node / dur:.1f} ms, '
-              f'core (observer + filter) alone {1e3 * t_core / dur:.1f} ms '
+              f'core ({params["method"]}) alone {1e3 * t_core / dur:.1f} ms '
               f'(ceiling {dur / t_core:.0f}x)')
         print(f'  goal >= {GOAL_NORMALS:g}x: {"MET" if v_loop >= GOAL_NORMALS else "NOT MET"} '
               f'(loop), {"MET" if v_full >= GOAL_NORMALS else "NOT MET"} (whole command)')

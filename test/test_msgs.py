@@ -347,6 +347,24 @@ def test_estimates_round_trip(n):
     np.testing.assert_allclose(l_o, depth, rtol=1e-15, atol=0)
 
 
+@pytest.mark.parametrize('n', [0, 1, 3, 48])
+def test_estimates_fast_parser_equals_the_general_one(n, monkeypatch):
+    """The package's own layout takes the struct path, with the general parser's result."""
+    rng = np.random.default_rng(200 + n)
+    ids, d, h, depth, _ = random_lines(rng, n)
+    msg = msgs.estimates_to_cloud(header(), ids, d * 1.0004, h * 0.9997, depth)
+    assert msgs.clouds._parse_estimates(msg, 1e-3, 1e-3) is not None
+    fast = msgs.cloud_to_estimates(msg)
+    monkeypatch.setattr(msgs.clouds, '_parse_estimates', lambda *a: None)
+    general = msgs.cloud_to_estimates(msg)
+    for a, b in zip(fast, general):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-15, atol=1e-15)
+    ids, d, h, depth, _ = random_lines(rng, 49)     # past kernels.MAX_LINES: general only
+    big = msgs.estimates_to_cloud(header(), ids, d, h, depth)
+    assert msgs.clouds._parse_estimates(big, 1e-3, 1e-3) is None
+
+
 def test_estimates_field_order_float32_and_big_endian():
     """Scrambled order, FLOAT32 depth and both byte orders are parsed."""
     ids, d, h, depth, _ = random_lines(np.random.default_rng(9), 3)

@@ -270,15 +270,16 @@ class DeadReckoner:
         ts = self._t
         i0 = max(bisect.bisect_right(ts, t0) - 1, 0)
         i1 = min(bisect.bisect_left(ts, t1), len(ts) - 1)
-        acc = [0.0] * 6
+        a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+        weight = self._weight
         for i in range(i0, i1 + 1):
-            k = self._weight(i, t1) ** 2 - self._weight(i, t0) ** 2
+            k = weight(i, t1) ** 2 - weight(i, t0) ** 2
             if k > 0:
-                var = self._var[i]
-                for j in range(6):
-                    acc[j] += k * var[j]
+                v0, v1, v2, v3, v4, v5 = self._var[i]
+                a0, a1, a2 = a0 + k * v0, a1 + k * v1, a2 + k * v2
+                a3, a4, a5 = a3 + k * v3, a4 + k * v4, a5 + k * v5
         r2 = rho * rho
-        return [(r2 * a, m) for a, m in zip(acc, self._M_cols) if a > 0]
+        return [(r2 * a, m) for a, m in zip((a0, a1, a2, a3, a4, a5), self._M_cols) if a > 0]
 
     def pose_noise(self, t0, t1, rho):
         """Covariance (6, 6) of the relative pose's right perturbation (eps_rho, eps_omega).

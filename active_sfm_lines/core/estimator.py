@@ -46,7 +46,7 @@ import numpy as np
 from . import floats
 from .dead_reckoning import ODOM_HOLD
 from .extrinsic import Extrinsic
-from .geometry import check_finite, check_odometry
+from .geometry import check_finite, check_odometry, check_stamp
 from .observer import LineObserver
 
 
@@ -409,7 +409,7 @@ class Estimator:
         stamp that is not newer than the previous message, and for non-finite, non-unit or
         duplicate input.
         """
-        t = float(check_finite('normals stamp', t))
+        t = check_stamp('normals stamp', t)
         ids = np.asarray(ids).reshape(-1)
         if ids.dtype.kind not in 'iu':
             raise ValueError('ids must be integers')

@@ -30,6 +30,20 @@ def check_finite(name, x):
     return a
 
 
+def check_stamp(name, t):
+    """Return stamp ``t`` as a float, raising ValueError if it is NaN, infinite or not a number.
+
+    A plain float test first (the per-message path); :func:`check_finite` names the problem.
+    """
+    try:
+        f = float(t)
+    except (TypeError, ValueError):
+        f = math.nan
+    if math.isfinite(f):
+        return f
+    return float(check_finite(name, t))
+
+
 def check_vec3(name, x):
     """Return ``x`` as a finite float array whose last axis has length 3."""
     a = check_finite(name, x)

@@ -110,7 +110,7 @@ from .line_kernels import P0
 from . import line_model as lm
 from .dead_reckoning import ODOM_HOLD, DeadReckoner, _mtv, relative
 from .extrinsic import Extrinsic
-from .geometry import check_finite
+from .geometry import check_stamp
 
 _BLOCKS = {}
 
@@ -165,7 +165,7 @@ class LineFilter:
                         odom_hold=odom_hold, converged_std=converged_std, gate_nis=gate_nis,
                         gate_angle=gate_angle, adapt_twist=adapt_twist)
         self._ids = []          # id of each row
-        self._s = []            # per row: line_kernels state (chart and its marginal P)
+        self._s = []            # per row: line_kernels state (chart; P: its prior, then C rules)
         self._t = []            # stamp at which each row was last measured
         self._valid = []        # per row: its chart is in the camera frame at self._tj
         self._rej = []          # per row: consecutive normals rejected by the gate
@@ -259,8 +259,8 @@ class LineFilter:
 
     @property
     def P(self):
-        """Covariances of the chart coordinates (N, 4, 4)."""
-        return np.array([s[lk.P0:] for s in self._s]).reshape(-1, 4, 4)
+        """Covariances of the chart coordinates (N, 4, 4): the diagonal blocks of C."""
+        return self._C[_block_diagonal(self.n_lines)].reshape(-1, 4, 4)
 
     @property
     def t_last(self):
@@ -367,7 +367,7 @@ class LineFilter:
         Raises ValueError (state unchanged) for a stamp that is not newer than the previous
         message and for non-finite, non-unit or duplicate input.
         """
-        t = float(check_finite('normals stamp', t))
+        t = check_stamp('normals stamp', t)
         ids = np.asarray(ids).reshape(-1)
         if ids.dtype.kind not in 'iu':
             raise ValueError('ids must be integers')
@@ -474,8 +474,6 @@ class LineFilter:
             for j, r in enumerate(rows):
                 self._set_row(r, self._start(hl[j]))
                 reset[j] = True
-        if self.n_lines > 1:
-            self._mirror()
         return rows, new, reset, innovation, nis, rejected
 
     def _twist_nis(self, r, a, ra, rb):
@@ -640,13 +638,6 @@ class LineFilter:
                 lk.retract(self._s[k], dl[k])
         return False
 
-    def _mirror(self):
-        """Copy the joint covariance's diagonal blocks into the rows' states (marginal P)."""
-        n = len(self._s)
-        blocks = self._C[_block_diagonal(n)].reshape(n, 16).tolist()
-        for st, b in zip(self._s, blocks):
-            st[P0:] = b
-
     def _interval_ok(self, t0, t1, T1, T0):
         return (T0 is not None and T1 is not None and t1 - t0 <= self.max_gap
                 and self.reckoner.max_hole(t0, t1) <= self.max_gap)
@@ -659,7 +650,9 @@ class LineFilter:
         """
         rows = list(range(self.n_lines)) if rows is None else list(rows)
         href = None if h_ref is None else np.asarray(h_ref, float).reshape(-1, 3).tolist()
-        flat, PP = [], []
+        P = self._C[_block_diagonal(self.n_lines)][rows]       # the marginal covariances
+        pc = P[:, 2:, 2:].reshape(-1, 4).tolist()               # their c block, per row
+        flat = []
         chi_min = lm.CHI_MIN
         for k, r in enumerate(rows):
             s = self._s[r]
@@ -676,16 +669,14 @@ class LineFilter:
             if nc < chi_min:             # a line at infinity: reported at 1 / CHI_MIN
                 sg = chi_min if h0 * s[0] + h1 * s[1] + h2 * s[2] >= 0 else -chi_min
                 x, y, z, nc = sg * s[3], sg * s[4], sg * s[5], chi_min
-            P = s[P0:]
+            p22, p23, _, p33 = pc[k]
             cn = max(math.hypot(c1, c2), chi_min)
             u1, u2 = c1 / cn, c2 / cn
-            var = u1 * u1 * P[10] + 2.0 * u1 * u2 * P[11] + u2 * u2 * P[15]
+            var = u1 * u1 * p22 + 2.0 * u1 * u2 * p23 + u2 * u2 * p33
             l = 1.0 / nc
             flat.append((x * l, y * l, z * l, l, h0, h1, h2, x, y, z,
                          l * l * math.sqrt(var if var > 0 else 0.0)))
-            PP.append(P)
         A = np.array(flat).reshape(-1, 11)
-        P = np.array(PP).reshape(-1, 4, 4)
         ev = np.linalg.eigvalsh(P)
         np.maximum(ev, 1e-300, out=ev)
         return {'d': A[:, 0:3], 'l': A[:, 3], 'h': A[:, 4:7], 'chi': A[:, 7:10], 'cov': P,

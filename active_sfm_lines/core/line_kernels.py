@@ -239,12 +239,13 @@ def retract(s, dl):
     E00, E10, E20 = 1.0 - B * th2, A * d1, -A * d0
     E01, E11, E21 = -A * d1, 1.0 - B * d1 * d1, B * d0 * d1
     E02, E12, E22 = A * d0, B * d0 * d1, 1.0 - B * d0 * d0
-    h, b1, b2 = s[0:3], s[3:6], s[6:9]
-    s[0:9] = ([E00 * h[i] + E10 * b1[i] + E20 * b2[i] for i in range(3)]
-              + [E01 * h[i] + E11 * b1[i] + E21 * b2[i] for i in range(3)]
-              + [E02 * h[i] + E12 * b1[i] + E22 * b2[i] for i in range(3)])
-    s[9] += dl[2]
-    s[10] += dl[3]
+    h0, h1, h2, p0, p1, p2, q0, q1, q2, c1, c2 = s[0:11]      # h, b1, b2, c
+    s[0:11] = (E00 * h0 + E10 * p0 + E20 * q0, E00 * h1 + E10 * p1 + E20 * q1,
+               E00 * h2 + E10 * p2 + E20 * q2,
+               E01 * h0 + E11 * p0 + E21 * q0, E01 * h1 + E11 * p1 + E21 * q1,
+               E01 * h2 + E11 * p2 + E21 * q2,
+               E02 * h0 + E12 * p0 + E22 * q0, E02 * h1 + E12 * p1 + E22 * q1,
+               E02 * h2 + E12 * p2 + E22 * q2, c1 + dl[2], c2 + dl[3])
 
 
 def finite(s):

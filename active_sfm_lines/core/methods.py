@@ -6,8 +6,8 @@
 one ``method`` names. Both are always warm, so switching ``method`` at run time (like
 ``alpha``) hands over to an estimator that has seen the same data: the next estimate comes
 from the other core, with no transient. The price is running both (bench/bench_filter.py:
-the filter costs about 50 us per line per normals message with one EKF per line, about 1.2
-times that with the joint covariance; the observer about 50 us).
+the joint filter about 45 us per line per normals message on an idle VM, 1.08 times the
+former one-EKF-per-line filter; the observer about 50 us).
 
 The result has the layout both cores share (``ids``, ``d``, ``l``, ``h``, ``chi``,
 ``innovation``, ``sigma2``, ``new``, ``reset``, ``converged``, ``failed``) plus, whatever the

@@ -251,6 +251,33 @@ def _parse_normals(msg, unit_tol):
     return np.array(ids, np.uint32), np.array(h, float).reshape(n, 3)
 
 
+def _parse_estimates(msg, unit_tol, ortho_tol):
+    """:func:`cloud_to_estimates` for the package's own layout, or None."""
+    if not isinstance(msg, PointCloud2) or msg.height != 1 or msg.is_bigendian:
+        return None
+    n = msg.width
+    if (n > MAX_LINES or msg.point_step != 60 or msg.row_step != 60 * n
+            or tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
+            != _EST_LAYOUT):
+        return None
+    data = memoryview(msg.data).cast('B')
+    if len(data) != 60 * n:
+        return None
+    rows = list(struct.iter_unpack('<dddddddI', data))
+    ids = [r[7] for r in rows]
+    d = _unit_floats([r[0:3] for r in rows], unit_tol)
+    h = _unit_floats([r[3:6] for r in rows], unit_tol)
+    if d is None or h is None or len(set(ids)) != n:
+        return None
+    depth = [r[6] for r in rows]
+    for a, b, li in zip(d, h, depth):
+        if not (li > 0.0 and math.isfinite(li)
+                and abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) <= ortho_tol):
+            return None
+    return (np.array(ids, np.uint32), np.array(d, float).reshape(n, 3),
+            np.array(h, float).reshape(n, 3), np.array(depth, float))
+
+
 def normals_to_cloud(header, ids, h, unit_tol=MSG_UNIT_TOL):
     """Pack line normals into a ``lines/normals`` PointCloud2.
 
@@ -376,6 +403,11 @@ def cloud_to_estimates(msg, unit_tol=MSG_UNIT_TOL, ortho_tol=MSG_ORTHO_TOL):
     :raises ValueError: as :func:`cloud_to_normals`, plus non-orthogonal d/h (beyond
         ``ortho_tol``) and depths that are not finite and > 0.
     """
+    unit_tol = _check_tol(unit_tol, 'unit_tol')
+    ortho_tol = _check_tol(ortho_tol, 'ortho_tol')
+    fast = _parse_estimates(msg, unit_tol, ortho_tol)
+    if fast is not None:
+        return fast
     spec = {c: _FLOAT_TYPES for c in _EST_FIELDS}
     spec['id'] = _ID_TYPES
     cols = _read_fields(msg, spec)
