@@ -220,30 +220,45 @@ def _pack_estimates(header, ids, d, h, l, unit_tol, ortho_tol):  # noqa: E741
         return None
     if ids is None or d is None or h is None:
         return None
+    if not _depths_ok(d, h, l, ortho_tol):
+        return None
     flat = []
     for a, b, li, i in zip(d, h, l, ids):
-        if not (li > 0.0 and math.isfinite(li)
-                and abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) <= ortho_tol):
-            return None
         flat += (*a, *b, li, i)
     return PointCloud2(header=header, height=1, width=n, fields=_fields(_EST_LAYOUT),
                        is_bigendian=False, point_step=60, row_step=60 * n,
                        data=struct.pack('<' + 'dddddddI' * n, *flat), is_dense=True)
 
 
-def _parse_normals(msg, unit_tol):
-    """:func:`cloud_to_normals` for the package's own layout, or None."""
+def _depths_ok(d, h, depth, ortho_tol):
+    """Tell whether every depth is finite and > 0 and every d is orthogonal to its h."""
+    for a, b, li in zip(d, h, depth):
+        if not (li > 0.0 and math.isfinite(li)
+                and abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) <= ortho_tol):
+            return False
+    return True
+
+
+def _own_rows(msg, layout, fmt):
+    """Return the points of a cloud in the package's own ``layout`` as struct tuples, or None."""
     if not isinstance(msg, PointCloud2) or msg.height != 1 or msg.is_bigendian:
         return None
-    n = msg.width
-    if (n > MAX_LINES or msg.point_step != 28 or msg.row_step != 28 * n
-            or tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
-            != _NORMALS_LAYOUT):
+    n, step = msg.width, struct.calcsize(fmt)
+    if (n > MAX_LINES or msg.point_step != step or msg.row_step != step * n
+            or tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields) != layout):
         return None
     data = memoryview(msg.data).cast('B')
-    if len(data) != 28 * n:
+    if len(data) != step * n:
         return None
-    rows = list(struct.iter_unpack('<dddI', data))
+    return list(struct.iter_unpack(fmt, data))
+
+
+def _parse_normals(msg, unit_tol):
+    """:func:`cloud_to_normals` for the package's own layout, or None."""
+    rows = _own_rows(msg, _NORMALS_LAYOUT, '<dddI')
+    if rows is None:
+        return None
+    n = len(rows)
     ids = [r[3] for r in rows]
     h = _unit_floats([r[:3] for r in rows], unit_tol)
     if h is None or len(set(ids)) != n:
@@ -253,27 +268,16 @@ def _parse_normals(msg, unit_tol):
 
 def _parse_estimates(msg, unit_tol, ortho_tol):
     """:func:`cloud_to_estimates` for the package's own layout, or None."""
-    if not isinstance(msg, PointCloud2) or msg.height != 1 or msg.is_bigendian:
+    rows = _own_rows(msg, _EST_LAYOUT, '<dddddddI')
+    if rows is None:
         return None
-    n = msg.width
-    if (n > MAX_LINES or msg.point_step != 60 or msg.row_step != 60 * n
-            or tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
-            != _EST_LAYOUT):
-        return None
-    data = memoryview(msg.data).cast('B')
-    if len(data) != 60 * n:
-        return None
-    rows = list(struct.iter_unpack('<dddddddI', data))
+    n = len(rows)
     ids = [r[7] for r in rows]
     d = _unit_floats([r[0:3] for r in rows], unit_tol)
     h = _unit_floats([r[3:6] for r in rows], unit_tol)
-    if d is None or h is None or len(set(ids)) != n:
-        return None
     depth = [r[6] for r in rows]
-    for a, b, li in zip(d, h, depth):
-        if not (li > 0.0 and math.isfinite(li)
-                and abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) <= ortho_tol):
-            return None
+    if d is None or h is None or len(set(ids)) != n or not _depths_ok(d, h, depth, ortho_tol):
+        return None
     return (np.array(ids, np.uint32), np.array(d, float).reshape(n, 3),
             np.array(h, float).reshape(n, 3), np.array(depth, float))
 
