@@ -1,6 +1,7 @@
 """Benchmark of the line filter: cost per line per normals message (3 lines, 30 Hz).
 
-Run: python bench/bench_filter.py [--rounds N] [--against TREE]   (a Markdown table; about 20 s)
+Run: python bench/bench_filter.py [--rounds N] [--against TREE [--identical]]
+(a Markdown table; about 20 s)
 
 A passive 12 s run (sim.passive, straight drive, odometry 50 Hz, h noise 5e-4 rad, twist
 noise 2 %) is simulated once; then, for each round, a fresh :class:`LineFilter` is fed the
@@ -16,6 +17,12 @@ its own modules with it) and the two are timed in alternate rounds in this proce
 see the same machine. The shared VM's speed changes several times over within minutes, so a
 ratio measured this way is far steadier than two runs' absolute figures; it is what converts a
 figure measured on one day into another day's.
+
+``--identical`` (with ``--against``): before the timing, both filters are fed the same 12
+passive runs (straight, arc, rotation, creep x exact data, 2 % odometry, 2 % odometry and h
+noise 5e-4 rad; seed 3) and every array of every ``add_normals`` result and of the final state
+(Q, c, P, C, estimates(), twist_scale) is compared: the largest absolute difference is printed
+(0.0: a cost change that keeps the results bit-identical).
 """
 
 import argparse
@@ -88,14 +95,60 @@ def against(run, other, tree, rounds, n_lines):
     return np.median(ratio)
 
 
+def _arrays(x):
+    """Every numeric array in a (nested) result, in a fixed order, as flat float arrays."""
+    if isinstance(x, dict):
+        return [a for k in sorted(x) for a in _arrays(x[k])]
+    if isinstance(x, (list, tuple)):
+        return [a for v in x for a in _arrays(v)]
+    a = np.asarray(x)
+    return [a.astype(float).ravel()] if a.dtype.kind in 'fiub' else []
+
+
+def largest_difference(other, runs):
+    """Largest absolute difference between this tree's and ``other``'s outputs on ``runs``.
+
+    NaN in both at the same place counts as equal; a different layout raises AssertionError.
+    """
+    worst = 0.0
+    for run in runs:
+        out = []
+        for cls in (LineFilter, other):
+            f = cls(run.extrinsic, noise_h=5e-4, noise_twist=0.02)
+            res = run.feed(f)
+            out.append(_arrays(res + [f.Q, f.c, f.P, f.C, f.estimates(), f.twist_scale]))
+        assert len(out[0]) == len(out[1]), 'the trees return different results'
+        for a, b in zip(*out):
+            assert a.shape == b.shape, 'the trees return arrays of different shapes'
+            diff = np.abs(a - b)[~(np.isnan(a) & np.isnan(b))]
+            if diff.size:
+                worst = max(worst, float(np.nan_to_num(diff.max(), nan=np.inf)))
+    return worst
+
+
+def identity_runs():
+    """Return the 12 passive runs of ``--identical``."""
+    return [passive_run(m, duration=12.0, seed=3, odom_noise=on, normal_noise=nn)
+            for m in ('straight', 'arc', 'rotation', 'creep')
+            for on, nn in ((0.0, 0.0), (0.02, 0.0), (0.02, 5e-4))]
+
+
 def main(argv=None):
     """Print the benchmark table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--rounds', type=int, default=7)
     ap.add_argument('--against', metavar='TREE',
                     help='another checkout to time in alternate rounds (module docstring)')
+    ap.add_argument('--identical', action='store_true',
+                    help='with --against: first compare both filters\' results on 12 runs')
     a = ap.parse_args(argv)
+    if a.identical and not a.against:
+        ap.error('--identical needs --against TREE')
     other = other_line_filter(a.against) if a.against else None     # a bad path: before work
+    if a.identical:
+        d = largest_difference(other, identity_runs())
+        print(f'results against {a.against} on 12 passive runs: largest difference {d:.3g}'
+              f'{" (bit-identical)" if d == 0 else ""}\n')
     run = passive_run('straight', duration=12.0, seed=0, odom_noise=0.02, normal_noise=5e-4)
     n_lines = len(run.normals[0][1])
     rounds = [timed_round(run) for _ in range(a.rounds)]

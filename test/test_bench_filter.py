@@ -50,3 +50,17 @@ def test_against_times_the_same_messages_through_both_filters(bench, capsys):
     out = capsys.readouterr().out
     assert 'ratio this / other' in out and '| this tree |' in out
     assert np.isfinite(ratio) and ratio > 0
+
+
+def test_identical_finds_zero_for_the_same_code_and_a_difference_otherwise(bench, tmp_path):
+    """--identical: 0.0 against this very tree; > 0 against a tree with another noise_h."""
+    runs = [passive_run(m, duration=1.0, seed=3, odom_noise=0.02, normal_noise=5e-4)
+            for m in ('straight', 'rotation')]
+    assert bench.largest_difference(bench.other_line_filter(ROOT), runs) == 0.0
+    other = tmp_path / 'other'
+    shutil.copytree(os.path.join(ROOT, 'active_sfm_lines'), other / 'active_sfm_lines')
+    src = other / 'active_sfm_lines' / 'core' / 'line_filter.py'
+    src.write_text(src.read_text() + '\n_init = LineFilter.__init__\nLineFilter.__init__ = '
+                   'lambda self, *a, **k: _init(self, *a, **dict(k, noise_h=6e-4))\n')
+    d = bench.largest_difference(bench.other_line_filter(str(other)), runs)
+    assert np.isfinite(d) and d > 1e-9
