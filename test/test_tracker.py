@@ -7,6 +7,7 @@ import pytest
 from active_sfm_lines.core.supervisor import Controller
 from active_sfm_lines.sim.world import Occluder, SimCamera, SimWorld
 from active_sfm_lines.vision.camera import Camera
+from active_sfm_lines.vision.edges import bilinear
 from active_sfm_lines.vision.fit import normal_from_points
 from active_sfm_lines.vision.render import demo_sequence, render_lines
 from active_sfm_lines.vision.tracker import LineTracker, MovingEdgeLine, TrackerParams
@@ -61,6 +62,32 @@ def clean_run(seq):
 
 
 # ----------------------------------------------------------------------------- renderer
+
+def test_bilinear_is_exact_at_any_sub_pixel_position_and_zero_outside():
+    """The edge search's sampler: bilinear interpolation without OpenCV 4's 1/32 px rounding."""
+    rng = np.random.default_rng(11)
+    img = (rng.random((48, 64)) * 255).astype(np.uint8)
+    x = rng.uniform(-1.0, 64.0, (40, 9)).astype(np.float32)
+    y = rng.uniform(-1.0, 48.0, (40, 9)).astype(np.float32)
+    x[0, :3] = [0.0, 63.0, 63.0]                  # the image's corners are inside
+    y[0, :3] = [0.0, 47.0, 0.0]
+    x[1, 0], y[1, 1] = np.nan, np.inf
+    out = bilinear(img, x, y)
+    ok = (x >= 0) & (x <= 63) & (y >= 0) & (y <= 47)
+    xs, ys = np.where(ok, x, 0).astype(float), np.where(ok, y, 0).astype(float)
+    x0, y0 = np.minimum(np.floor(xs), 62).astype(int), np.minimum(np.floor(ys), 46).astype(int)
+    ax, ay, f = xs - x0, ys - y0, img.astype(float)
+    ref = ((1 - ay) * ((1 - ax) * f[y0, x0] + ax * f[y0, x0 + 1])
+           + ay * ((1 - ax) * f[y0 + 1, x0] + ax * f[y0 + 1, x0 + 1]))
+    assert out.dtype == np.float32 and out.shape == x.shape
+    np.testing.assert_allclose(out[ok], ref[ok], rtol=0, atol=1e-3)
+    assert np.all(out[~ok] == 0) and (~ok).sum() > 10 and not ok[1, 0] and not ok[1, 1]
+    assert out[0, 0] == img[0, 0] and out[0, 1] == img[47, 63] and out[0, 2] == img[0, 63]
+    # a ramp of 1 grey level per px read at 1/100 px steps: OpenCV 4's remap would step by 1/32
+    ramp = np.tile(np.arange(64, dtype=np.uint8), (4, 1))
+    xs = np.linspace(10.0, 11.0, 101, dtype=np.float32)[None, :]
+    np.testing.assert_allclose(bilinear(ramp, xs, np.ones_like(xs)), xs, rtol=0, atol=1e-4)
+
 
 def test_render_is_deterministic_and_bar_centred():
     z = 1.0

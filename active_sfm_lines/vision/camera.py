@@ -27,6 +27,19 @@ _TERM = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-12)
 _TERM_FAST = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 10, 1e-6)
 
 
+def _undistort_points(src, K, D, P, criteria):
+    """Undistort ``src`` as cv2.undistortPoints with ``criteria``, on OpenCV 4 and 5 alike.
+
+    OpenCV 4's Python binding takes the criteria only as ``undistortPointsIter`` (as does
+    the python3-opencv of an apt ROS machine); OpenCV 5 dropped that name and gave
+    ``undistortPoints`` the argument.
+    """
+    it = getattr(cv2, 'undistortPointsIter', None)
+    if it is not None:
+        return it(src, K, D, None, P, criteria)
+    return cv2.undistortPoints(src, K, D, P=P, criteria=criteria)
+
+
 def check_camera(K, D=None, size=None):
     """Validate a camera; return (K (3, 3), D (5,), size) as float64 arrays and (w, h) or None.
 
@@ -161,8 +174,8 @@ class Camera:
         if self.skew:
             px = self._shear(px, -1.0)
         P = None if normalized else self._K0
-        out = cv2.undistortPoints(px.reshape(-1, 1, 2), self._K0, self.D, P=P,
-                                  criteria=_TERM if accurate else _TERM_FAST).reshape(-1, 2)
+        out = _undistort_points(px.reshape(-1, 1, 2), self._K0, self.D, P,
+                                _TERM if accurate else _TERM_FAST).reshape(-1, 2)
         return self._shear(out) if self.skew and not normalized else out
 
     def project(self, points_cam):

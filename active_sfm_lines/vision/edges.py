@@ -25,18 +25,52 @@ orientation test), :data:`THRESHOLD` (none passed the threshold) and :data:`OUTS
 
 Sites are given in *undistorted* pixels; with distortion they are mapped to the raw image and
 searched along the normal of the distorted curve, and the found points are undistorted again.
-All sites of a line are handled in single array operations: one ``cv2.remap`` and one matrix
-product per line per frame.
+All sites of a line are handled in single array operations: one bilinear sampling
+(:func:`bilinear`) and one matrix product per line per frame.
 """
 
 import math
 
-import cv2
 import numpy as np
 
 #: site states (ViSP's vpMeSite: NO_SUPPRESSION, CONTRAST, THRESHOLD; M_ESTIMATOR is the fit's)
 GOOD, CONTRAST, THRESHOLD, OUTSIDE, M_ESTIMATOR = 0, 1, 2, 3, 4
 FAMILIES = ('edge', 'bar')
+
+
+def bilinear(image, mapx, mapy):
+    """Sample ``image`` (H, W) at (mapx, mapy) by exact bilinear interpolation (float32).
+
+    Points outside [0, W-1] x [0, H-1] give 0. Not ``cv2.remap``: OpenCV 4 rounds the
+    coordinates to 1/32 px (errors of several grey levels) and OpenCV 5 does not, so the
+    tracker's sub-pixel edges would depend on the installed OpenCV.
+    """
+    h, w = image.shape
+    ok = (mapx >= 0) & (mapx <= w - 1) & (mapy >= 0) & (mapy <= h - 1)     # False for NaN
+    every = ok.all()
+    if not every:
+        mapx, mapy = np.where(ok, mapx, 0), np.where(ok, mapy, 0)
+    xf = np.clip(np.floor(mapx), 0, w - 2)
+    yf = np.clip(np.floor(mapy), 0, h - 2)
+    ax, ay = mapx - xf, mapy - yf
+    i = (yf * w + xf).astype(np.intp)
+    flat = image.ravel()
+    top = flat.take(i).astype(np.float32)
+    right = flat.take(i + 1).astype(np.float32)
+    bottom = flat.take(i + w).astype(np.float32)
+    out = flat.take(i + (w + 1)).astype(np.float32)
+    right -= top                     # in place: top + ax (right - top), likewise below
+    right *= ax
+    top += right
+    out -= bottom
+    out *= ax
+    out += bottom
+    out -= top
+    out *= ay
+    out += top
+    if not every:
+        out[~ok] = 0.0
+    return out
 
 
 def _bar_kernels(bar_width):
@@ -130,8 +164,7 @@ class EdgeSearch:
         ey = (self.reach * any_ + self.half_w * anx).ravel()
         inside = ((qd[:, 0] >= ex) & (qd[:, 0] <= w_img - 1 - ex)
                   & (qd[:, 1] >= ey) & (qd[:, 1] <= h_img - 1 - ey))
-        samples = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR)
-        out = samples.astype(np.float32) @ self.A[family]
+        out = bilinear(image, mapx, mapy) @ self.A[family]
         nr = self.n_resp
         resp = out[:, :nr]
         side = None
