@@ -97,3 +97,12 @@ def test_default_extrinsic_and_camera_twist():
     W = R0.T @ (Rp - Rm) / (2 * e)
     assert np.allclose(v, v_fd, atol=1e-8)
     assert np.allclose(w, [W[2, 1], W[0, 2], W[1, 0]], atol=1e-8)
+
+
+def test_check_stamp_returns_a_float_or_raises_value_error():
+    """Stamps of add_normals: any real number as float; NaN, Inf, text, arrays: ValueError."""
+    assert g.check_stamp('t', np.float32(1.5)) == 1.5 and type(g.check_stamp('t', 2)) is float
+    assert g.check_stamp('t', np.array(3.25)) == 3.25
+    for bad in (float('nan'), float('inf'), None, 'abc', [1.0], np.array([1.0, 2.0])):
+        with pytest.raises(ValueError):
+            g.check_stamp('normals stamp', bad)

@@ -41,7 +41,10 @@ def check_stamp(name, t):
         f = math.nan
     if math.isfinite(f):
         return f
-    return float(check_finite(name, t))
+    a = check_finite(name, t)
+    if a.ndim:
+        raise ValueError(f'{name} must be one number, got shape {a.shape}')
+    return float(a)
 
 
 def check_vec3(name, x):
