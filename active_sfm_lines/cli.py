@@ -540,9 +540,13 @@ def console_main():
     SIGINT raises KeyboardInterrupt (handled by main), a second one soon after is ignored
     (:func:`guards.console_sigint`), and none can interrupt the interpreter's shutdown.
     The handler is installed first thing: a Ctrl-C while the interpreter itself starts
-    (before this runs) is Python's.
+    (before this runs) is Python's. After a Ctrl-C, the AttributeError of a ``__del__`` of an
+    object whose ``__init__`` it cut short is not printed
+    (:func:`guards.unraisable_after_interrupt`).
     """
     signal.signal(signal.SIGINT, guards.console_sigint)
+    previous = sys.unraisablehook
+    sys.unraisablehook = lambda u: guards.unraisable_after_interrupt(u, previous)
     try:
         rc = main()
     except KeyboardInterrupt:

@@ -15,19 +15,21 @@ Interrupts: :func:`interrupt_in` finds a KeyboardInterrupt that C code turned in
 exception (pybind11 reports a KeyboardInterrupt raised in a Python callback of a C++ function,
 e.g. a message constructor called by ``rclpy.serialization.deserialize_message``, as
 ``TypeError: Unable to convert function return value``, the interrupt as its cause);
-:class:`DeferredSignals` turns SIGINT/SIGTERM into a flag checked at safe points.
+:class:`DeferredSignals` turns SIGINT/SIGTERM into a flag checked at safe points;
+:func:`unraisable_after_interrupt` keeps the one line of an interrupted command one line.
 """
 
 import math
 import os
 import signal
+import sys
 import tempfile
 import threading
 import time
 
 __all__ = ['UsageError', 'number', 'integer', 'writable_dir', 'writable_file',
            'available_memory', 'format_bytes', 'check_memory', 'interrupt_in',
-           'console_sigint', 'signal_of', 'DeferredSignals']
+           'console_sigint', 'signal_of', 'DeferredSignals', 'unraisable_after_interrupt']
 
 
 class UsageError(ValueError):
@@ -164,6 +166,23 @@ def console_sigint(signum, frame):
         return
     _RAISED.append(now)
     raise KeyboardInterrupt
+
+
+def unraisable_after_interrupt(unraisable, previous=None):
+    """``sys.unraisablehook`` of the command-line process: drop a half-built object's __del__.
+
+    A Ctrl-C can land inside a library's ``__init__`` and leave an object without the
+    attributes its ``__del__`` reads (seen: rclpy's ``RcutilsLogger``, interrupted between
+    ``self.name = name`` and ``self.logger_sublogger_namepair = None``, printed "Exception
+    ignored in ... AttributeError" and a traceback after the command's one line). Only an
+    AttributeError from a ``__del__`` after a Ctrl-C (:func:`console_sigint`) is dropped;
+    everything else goes to ``previous`` (default: Python's own hook).
+    """
+    obj = getattr(unraisable, 'object', None)
+    if (_RAISED and issubclass(unraisable.exc_type, AttributeError)
+            and getattr(obj, '__name__', None) == '__del__'):
+        return
+    (previous or sys.__unraisablehook__)(unraisable)
 
 
 def signal_of(exc):

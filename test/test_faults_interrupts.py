@@ -6,8 +6,10 @@ the command with status 130 and one line saying what was or was not written, nev
 message blaming the bag, and leave no half-written file.
 """
 
+import gc
 import os
 import signal
+import sys
 import threading
 
 import pytest
@@ -112,6 +114,43 @@ def test_deferred_signals_and_the_console_handler(monkeypatch):
     now[0] += 0.2
     with pytest.raises(KeyboardInterrupt):
         guards.console_sigint(signal.SIGINT, None)
+
+
+def test_del_of_an_object_half_built_by_ctrl_c_is_not_printed(monkeypatch):
+    """After a Ctrl-C only: an AttributeError in __del__ is dropped; all else reaches the hook.
+
+    (Seen in the demo's 'nodes starting' case: rclpy's RcutilsLogger cut short in __init__.)
+    """
+    class Half:
+        def __init__(self):
+            raise KeyboardInterrupt            # before the attribute __del__ reads
+
+        def __del__(self):
+            self.pair
+
+    class Broken:
+        def __del__(self):
+            raise RuntimeError('a real fault')
+
+    def half():
+        try:
+            Half()
+        except KeyboardInterrupt:
+            pass
+        gc.collect()
+
+    seen = []
+    monkeypatch.setattr(guards, '_RAISED', [])
+    monkeypatch.setattr(sys, 'unraisablehook',
+                        lambda u: guards.unraisable_after_interrupt(u, seen.append))
+    half()
+    assert [u.exc_type for u in seen] == [AttributeError]     # no Ctrl-C yet: printed
+    guards._RAISED.append(0.0)
+    half()
+    assert len(seen) == 1                                      # after one: dropped
+    Broken()
+    gc.collect()
+    assert [u.exc_type for u in seen] == [AttributeError, RuntimeError]
 
 
 def _raise_at(monkeypatch, target):
