@@ -87,6 +87,12 @@ def test_bilinear_is_exact_at_any_sub_pixel_position_and_zero_outside():
     ramp = np.tile(np.arange(64, dtype=np.uint8), (4, 1))
     xs = np.linspace(10.0, 11.0, 101, dtype=np.float32)[None, :]
     np.testing.assert_allclose(bilinear(ramp, xs, np.ones_like(xs)), xs, rtol=0, atol=1e-4)
+    # a 20.5 MP image: pixel indices past 2^24 (not exact in float32)
+    big = np.zeros((4100, 5000), np.uint8)
+    big[4099, 4998:5000] = (200, 100)
+    x, y = np.array([4998.5, 4999.0], np.float32), np.array([4099.0, 4099.0], np.float32)
+    at = bilinear(big, x, y)
+    assert at.tolist() == [150.0, 100.0]
 
 
 def test_render_is_deterministic_and_bar_centred():

@@ -53,7 +53,9 @@ def bilinear(image, mapx, mapy):
     xf = np.clip(np.floor(mapx), 0, w - 2)
     yf = np.clip(np.floor(mapy), 0, h - 2)
     ax, ay = mapx - xf, mapy - yf
-    i = (yf * w + xf).astype(np.intp)
+    i = yf.astype(np.intp)                   # in integers: a float32 w y + x is inexact
+    i *= w                                   # beyond 2^24 pixels (a 20 MP camera)
+    i += xf.astype(np.intp)
     flat = image.ravel()
     top = flat.take(i).astype(np.float32)
     right = flat.take(i + 1).astype(np.float32)
