@@ -650,7 +650,7 @@ class LineFilter:
         """
         rows = list(range(self.n_lines)) if rows is None else list(rows)
         href = None if h_ref is None else np.asarray(h_ref, float).reshape(-1, 3).tolist()
-        P = self._C[_block_diagonal(self.n_lines)][rows]       # the marginal covariances
+        P = self.P[rows]                                        # the marginal covariances
         pc = P[:, 2:, 2:].reshape(-1, 4).tolist()               # their c block, per row
         flat = []
         chi_min = lm.CHI_MIN
