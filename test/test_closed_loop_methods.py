@@ -4,47 +4,21 @@ sim_base's world and noise (2 % odometry, 2e-4 rad normals), the node defaults o
 estimator and controller, 30 Hz normals, 50 Hz odometry and control; the controller uses the
 estimate the estimator publishes. Issue 11: with ``method: filter`` the loop meets the
 closed-loop bounds (one line below 0.01 within 8 s, three below 0.02 within 10 s) at least as
-fast as with the observer. The DDS version is test/test_nodes_closed_loop.py.
+fast as with the observer (sim/closed_loop.py). The DDS version is
+test/test_nodes_closed_loop.py.
 """
 
 import numpy as np
 import pytest
 
-from active_sfm_lines import params as schema
-from active_sfm_lines.core.geometry import line_error
-from active_sfm_lines.core.methods import MethodEstimator
 from active_sfm_lines.core.metrics import convergence_time
-from active_sfm_lines.core.supervisor import Controller
-from active_sfm_lines.sim.world import SimWorld
+from active_sfm_lines.sim.closed_loop import closed_loop as sim_closed_loop
 
 
 def closed_loop(n_lines, seed, duration, **est):
     """Run the loop; return (stamps (T,), errors (T, n_lines)) of the published estimates."""
-    w = SimWorld(n_lines=n_lines, seed=seed)
-    p = dict(schema.defaults('estimator'), **est)
-    e = MethodEstimator(**{q.name: p[q.name] for q in schema.ESTIMATOR_CORE})
-    cd = schema.defaults('controller')
-    c = Controller(**{q.name: cd[q.name] for q in schema.CONTROLLER_CORE})
-    n_odom, n_norm = int(duration * 50) + 1, int(duration * 30) + 1
-    ev = sorted([(k / 50, 0) for k in range(n_odom)] + [(k / 30, 1) for k in range(n_norm)]
-                + [(k / 50 + 1e-4, 2) for k in range(n_odom)])
-    ts, errs = [], []
-    for t, kind in ev:
-        w.advance(t)
-        if kind == 0:
-            e.add_odom(t, *w.odom_twist())
-            c.set_odom(t)
-        elif kind == 1:
-            _, d, l, h_true = w.true_lines()
-            ids, h = w.normals()
-            r = e.add_normals(t, ids, h)
-            c.set_normals(t, ids, h)
-            c.set_estimates(t, t, r['ids'], r['chi'])
-            ts.append(t)
-            errs.append(line_error(d, l, h_true, r['d'], r['l'], r['h']))
-        else:
-            w.set_command(c.step(t)['u'])
-    return np.array(ts), np.array(errs)
+    rec = sim_closed_loop(n_lines, seed, duration, **est)
+    return rec.t, rec.error()
 
 
 CASES = [(1, 8.0, 0.01), (3, 10.0, 0.02)]
@@ -72,10 +46,12 @@ def test_both_methods_meet_the_closed_loop_bounds(n_lines, horizon, threshold, s
 @pytest.mark.parametrize('n_lines, horizon, threshold', [
     pytest.param(*CASES[0], marks=pytest.mark.xfail(strict=True, reason=(
         'issue 11 item 4 not met: one line, seed 1, the observer (information schedule) '
-        'below 0.01 from 3.27 s, the filter from 3.47 s. On that run the batch fit of the '
-        'same messages is no better than the filter (at 3 s: 1.28e-2 against 1.25e-2): '
-        'the twist noise of that seed, not the filter, sets the time. Over seeds 0..29 the '
-        'filter is first on 28 (median 0.55 s against 2.73 s); three lines: on 30'))),
+        'below 0.01 from 3.27 s, the filter from 3.47 s. The MAP of all that loop\'s data up '
+        'to 3.27 s (the line and every odometry twist, with the simulation\'s own noise; '
+        'bench/map_limit.py, test/test_map_limit.py) is still at 1.04e-2 there, so no '
+        'estimator that uses the data optimally is below 0.01 by then; the filter follows '
+        'that MAP within 6 % from 1 to 4 s. Over seeds 0..29 the filter is first on 28 '
+        '(median 0.55 s against 2.73 s); three lines: on 30'))),
     CASES[1]])
 def test_filter_at_least_as_fast_as_the_observer(n_lines, horizon, threshold):
     for seed in (0, 1):
