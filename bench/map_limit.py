@@ -38,11 +38,21 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
+from active_sfm_lines import params as schema  # noqa: E402
 from active_sfm_lines.core.geometry import binormalized_from_euclidean, line_error  # noqa: E402
 from active_sfm_lines.core.metrics import convergence_time  # noqa: E402
-from active_sfm_lines.sim.closed_loop import closed_loop  # noqa: E402
+from active_sfm_lines.sim import closed_loop as loop  # noqa: E402
 
 THRESHOLD = 0.01
+
+
+def closed_loop(n_lines, seed, duration, world=None, **est):
+    """Run the loop of test/test_closed_loop_methods.py: node defaults, ``est`` overriding."""
+    p = dict(schema.defaults('estimator'), **est)
+    cd = schema.defaults('controller')
+    return loop.closed_loop(n_lines, seed, duration,
+                            {q.name: p[q.name] for q in schema.ESTIMATOR_CORE},
+                            {q.name: cd[q.name] for q in schema.CONTROLLER_CORE}, world=world)
 
 
 def _yaw(y):

@@ -11,13 +11,18 @@ test/test_nodes_closed_loop.py.
 import numpy as np
 import pytest
 
+from active_sfm_lines import params as schema
 from active_sfm_lines.core.metrics import convergence_time
 from active_sfm_lines.sim.closed_loop import closed_loop as sim_closed_loop
 
 
 def closed_loop(n_lines, seed, duration, **est):
     """Run the loop; return (stamps (T,), errors (T, n_lines)) of the published estimates."""
-    rec = sim_closed_loop(n_lines, seed, duration, **est)
+    p = dict(schema.defaults('estimator'), **est)
+    cd = schema.defaults('controller')
+    rec = sim_closed_loop(n_lines, seed, duration,
+                          {q.name: p[q.name] for q in schema.ESTIMATOR_CORE},
+                          {q.name: cd[q.name] for q in schema.CONTROLLER_CORE})
     return rec.t, rec.error()
 
 

@@ -16,7 +16,6 @@ import pytest
 
 from active_sfm_lines.core.geometry import line_error
 from active_sfm_lines.core.metrics import convergence_time
-from active_sfm_lines.sim.closed_loop import closed_loop
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -35,8 +34,8 @@ def bench():
 # on the weakest line that is 2.6e-4 at 3 s for the MAP and 2.9e-4 for the filter.
 @pytest.mark.parametrize('n_lines, horizon, bound', [(1, 2.0, 1e-4), (3, 3.0, 5e-4)])
 def test_map_is_exact_on_exact_data(bench, n_lines, horizon, bound):
-    rec = closed_loop(n_lines, 1, horizon, world=dict(odom_noise=0.0, normal_noise=0.0),
-                      method='filter')
+    rec = bench.closed_loop(n_lines, 1, horizon, world=dict(odom_noise=0.0, normal_noise=0.0),
+                            method='filter')
     d, l, h = bench.LoopMAP(rec, rec.t[-1], normal_noise=1e-4, odom_noise=1e-3).estimate()
     _, dt, lt, ht = rec.truth[-1]
     err = line_error(dt, lt, ht, d, l, h)
@@ -45,8 +44,8 @@ def test_map_is_exact_on_exact_data(bench, n_lines, horizon, bound):
 
 
 @pytest.fixture(scope='module')
-def seed1():
-    return closed_loop(1, 1, 8.0, method='filter')
+def seed1(bench):
+    return bench.closed_loop(1, 1, 8.0, method='filter')
 
 
 def test_map_is_above_the_threshold_where_the_observer_converged_on_seed_1(bench, seed1):

@@ -1,8 +1,10 @@
 """The closed loop of the estimator's and controller's cores on the simulated world, no DDS.
 
 The nodes' wiring without ROS, deterministic: :class:`world.SimWorld` (its odometry and
-normals noise), a :class:`methods.MethodEstimator` and a :class:`supervisor.Controller` with
-the node defaults unless overridden, normals at 30 Hz, odometry and control at 50 Hz (the
+normals noise), a :class:`methods.MethodEstimator` and a :class:`supervisor.Controller` built
+from the keyword arguments the caller gives (the nodes' defaults come from the parameter schema,
+which sits above this module: ``{q.name: schema.defaults('estimator')[q.name] for q in
+schema.ESTIMATOR_CORE}``), normals at 30 Hz, odometry and control at 50 Hz (the
 command 0.1 ms after each odometry sample); the controller uses the estimate the estimator
 publishes (issue 11, item 4). Both cores of the estimator are fed, so the record holds the
 error of each at every normals stamp, whichever ``method`` drives the controller.
@@ -14,7 +16,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import params as schema
 from ..core.geometry import line_error
 from ..core.methods import MethodEstimator
 from ..core.supervisor import Controller
@@ -40,17 +41,15 @@ class LoopRecord:
         return self.errors['published']
 
 
-def closed_loop(n_lines, seed, duration, world=None, **est):
+def closed_loop(n_lines, seed, duration, estimator, controller, world=None):
     """Run the loop for ``duration`` s; return a :class:`LoopRecord`.
 
-    ``est`` overrides estimator parameters (e.g. ``method='filter'``); ``world`` the keyword
-    arguments of :class:`SimWorld` beyond ``n_lines`` and ``seed``.
+    ``estimator`` and ``controller``: the keyword arguments of :class:`MethodEstimator` and
+    :class:`Controller`; ``world`` those of :class:`SimWorld` beyond ``n_lines`` and ``seed``.
     """
     w = SimWorld(n_lines=n_lines, seed=seed, **(world or {}))
-    p = dict(schema.defaults('estimator'), **est)
-    e = MethodEstimator(**{q.name: p[q.name] for q in schema.ESTIMATOR_CORE})
-    cd = schema.defaults('controller')
-    c = Controller(**{q.name: cd[q.name] for q in schema.CONTROLLER_CORE})
+    e = MethodEstimator(**estimator)
+    c = Controller(**controller)
     n_odom = int(duration * ODOM_RATE) + 1
     n_norm = int(duration * NORMALS_RATE) + 1
     ev = sorted([(k / ODOM_RATE, 0) for k in range(n_odom)]
