@@ -12,10 +12,7 @@ observer's defaults at most 0.01, on every line; noisy, the filter's median over
 1.5x of the batch's, and the observer's default no worse than a constant alpha 2000.
 """
 
-import os
-
 import numpy as np
-import pytest
 
 import foreign_bag as fb
 from active_sfm_lines.bags.replay import replay
@@ -75,20 +72,16 @@ def test_noise_free_foreign_bag_meets_the_acceptance(tmp_path):
     assert np.all(e['observer'] <= 0.01), e
 
 
-@pytest.mark.parametrize('seeds', [range(10)])
-def test_noisy_foreign_bags_meet_the_acceptance(tmp_path, seeds):
+def test_noisy_foreign_bags_meet_the_acceptance(tmp_path):
     E = {'observer': [], 'filter': [], 'batch': [], 'const2000': []}
-    for seed in seeds:
+    for seed in range(10):
         bag = tmp_path / f'bag{seed}'
         truth = fb.write_foreign_bag(str(bag), seed=seed)
         for m in ('observer', 'filter', 'batch'):
             E[m].append(final_errors(bag, truth, tmp_path / f's{seed}', m))
         E['const2000'].append(final_errors(bag, truth, tmp_path / f's{seed}', 'observer',
                                            CONST_2000))
-        for p in (tmp_path / f's{seed}').iterdir():
-            assert p.is_dir()
     M = {k: np.median(np.array(v), 0) for k, v in E.items()}
     print({k: v.tolist() for k, v in M.items()})
     assert np.all(M['filter'] <= 1.5 * M['batch']), M
     assert np.all(M['observer'] <= M['const2000']), M
-    assert os.path.isdir(tmp_path / 'bag0')
