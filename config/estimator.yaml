@@ -27,6 +27,11 @@ estimator:
     # exponential schedule: excitation int sigma_1^2 dt over which the gain decays by 1/e
     # [1e-6 .. 1e6]
     alpha_info: 0.3
+    # observer: start a line again from its normal (like a new id) when its innovation |h -
+    # h_hat| exceeds this (rad) on 3 messages in a row: a track that jumped to another edge
+    # otherwise leaves the observer stuck (0 = never; a normal that jumps to a plane the
+    # state cannot be integrated to restarts its line in any case) [0 .. 3.15]
+    restart_innovation: 0.05
     # depth (m) of the initial guess chi_hat of a new line [0.05 .. 100]
     initial_depth: 1.0
     # drop a line id unseen for this long (s, stamp time) [0.01 .. 60]

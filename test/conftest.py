@@ -3,9 +3,12 @@
 Runs before any test module is imported, hence before anything imports rclpy.
 """
 
+import importlib.util
 import os
 import signal
 import sys
+
+import pytest
 
 # Make the package importable from a source checkout (`pytest test/...` does not put the
 # repository root on sys.path; `python -m pytest` and colcon do).
@@ -29,3 +32,16 @@ os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
 # it starts; a shell starts `pytest ... &` with SIGINT ignored, which both would inherit.
 if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+@pytest.fixture(scope='session')
+def load_bench():
+    """Return a loader of a bench/ script as a module, under a name of its own."""
+    def load(script):
+        name = os.path.splitext(script)[0] + '_under_test'
+        spec = importlib.util.spec_from_file_location(
+            name, os.path.join(_REPO_ROOT, 'bench', script))
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+    return load

@@ -29,6 +29,8 @@ SEGMENTS = np.array([                       # world (= odom at t 0) end points, 
     [[2.1, -0.5, 0.1], [2.5, 0.2, 0.75]],
 ])
 IDS = (4, 9, 17)
+#: an edge the tracker may jump to (``jump``): a fourth segment, never tracked on its own
+OTHER_EDGE = np.array([[2.9, -0.3, 0.2], [2.9, 0.5, 0.35]])
 
 
 def base_pose(t):
@@ -78,10 +80,10 @@ def truth_at(t):
     return d, l, m / l[:, None]
 
 
-def normals_at(t, rng, pixel_noise):
+def normals_at(t, rng, pixel_noise, segments=SEGMENTS):
     """Measured normals from noisy projected end points (and whether all are in the image)."""
     R, tc = camera_in_odom(t)
-    ends = (SEGMENTS - tc) @ R                              # (3, 2, 3) camera frame
+    ends = (segments - tc) @ R                              # (3, 2, 3) camera frame
     uv = ends @ K.T
     uv = uv[..., :2] / uv[..., 2:]
     visible = bool(np.all(ends[..., 2] > 0.2) and np.all((uv >= 0) & (uv < [660, 490])))
@@ -138,8 +140,13 @@ def _odometry(store, t, twist):
 
 
 def write_foreign_bag(path, seed=0, duration=12.0, pixel_noise=0.3, odom_rel=0.01,
-                      odom_abs=0.002, truth=True):
-    """Write the bag (mcap) at ``path``; return the stamps and true lines of its normals."""
+                      odom_abs=0.002, truth=True, jump=None):
+    """Write the bag (mcap) at ``path``; return the stamps and true lines of its normals.
+
+    ``jump``: (t0, t1, index): from t0 to t1 s the track of line ``IDS[index]`` follows
+    :data:`OTHER_EDGE` instead (a tracker that jumped to another edge and came back); the
+    ground truth keeps the true line.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -163,7 +170,11 @@ def write_foreign_bag(path, seed=0, duration=12.0, pixel_noise=0.3, odom_rel=0.0
                 u = u * (1 + odom_rel * rng.normal(size=3)) + odom_abs * rng.normal(size=3)
                 put('odom', t, _odometry(store, start + t, u), 'nav_msgs/msg/Odometry')
                 continue
-            h, visible = normals_at(t, rng, pixel_noise)
+            segments = SEGMENTS
+            if jump is not None and jump[0] <= t < jump[1]:
+                segments = SEGMENTS.copy()
+                segments[jump[2]] = OTHER_EDGE
+            h, visible = normals_at(t, rng, pixel_noise, segments)
             if not visible:
                 raise AssertionError(f'a segment leaves the image at {t:.2f} s')
             put('lines/normals', t, _cloud(store, start + t, 'camera_optical_frame',

@@ -18,12 +18,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope='module')
-def bench():
-    spec = importlib.util.spec_from_file_location(
-        'bench_filter_under_test', os.path.join(ROOT, 'bench', 'bench_filter.py'))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def bench(load_bench):
+    return load_bench('bench_filter.py')
 
 
 def test_against_imports_each_tree_under_its_own_name(bench, tmp_path):

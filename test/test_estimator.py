@@ -341,3 +341,61 @@ def test_one_gain_formula_for_node_and_simulation():
         assert np.allclose(a, expect, rtol=1e-12)
     with pytest.raises(ValueError, match='gain_schedule'):
         _ObserverRuns(SimConfig(alpha_final=5.0, gain_schedule='linear'), 1, 1)
+
+
+def _glitch_run(restart_innovation, frames, fake, t_jump=2.0, t_end=5.0):
+    """Three lines, 30 Hz; from t_jump line 0's track carries ``fake(h)`` for ``frames``.
+
+    Returns the estimator and every (stamp, add_normals result, true lines).
+    """
+    w = SimWorld(n_lines=3, odom_noise=0.0, normal_noise=0.0, lag=0.0)
+    e = Estimator(restart_innovation=restart_innovation)
+    w.set_command((0.3, 0.1, 0.2))
+    ev = sorted([(k * 0.02, 0) for k in range(int(t_end / 0.02) + 1)]
+                + [(k / 30, 1) for k in range(int(t_end * 30) + 1)])
+    out, n = [], 0
+    for t, kind in ev:
+        w.advance(t)
+        if kind == 0:
+            e.add_odom(t, *w.odom_twist())
+            continue
+        ids, h = w.normals()
+        if t >= t_jump and n < frames:
+            h = h.copy()
+            h[0] = fake(h)
+            n += 1
+        out.append((t, e.add_normals(t, ids, h), w.true_lines()))
+    return e, out
+
+
+def _final_error(out):
+    _, r, (_, d, l, h) = out[-1]
+    return line_error(d, l, h, r['d'], r['l'], r['h'])
+
+
+def _restarted(out):
+    return [(round(t, 4), r['reset'].tolist()) for t, r, _ in out if r['reset'].any()]
+
+
+def test_a_normal_that_jumped_to_another_line_restarts_only_that_line():
+    """A two-frame jump onto line 2's plane: every line of the message still converges.
+
+    Line 0's true normal has no y component, and its state eliminated chi_y after two
+    frames on line 2: eq. (chiz) cannot be integrated back, and that used to fail every
+    later interval of all three lines (they were measured together), ZeroDivisionError in
+    the scalar kernels included.
+    """
+    def other(h):
+        return h[2]
+    for restart_innovation in (0.05, 0.0):          # the jump rule does not need the other
+        e, out = _glitch_run(restart_innovation, 2, other)
+        assert e.resets == 0 and e.restarts == 1, (e.resets, e.restarts)
+        assert _restarted(out) == [(round(2.0 + 2 / 30, 4), [True, False, False])]
+        assert np.all(_final_error(out) < 0.01), _final_error(out)
+
+
+def test_restart_innovation_is_checked():
+    with pytest.raises(ValueError, match='restart_innovation'):
+        Estimator(restart_innovation=-1.0)
+    with pytest.raises(ValueError, match='restart_innovation'):
+        Estimator().set_params(restart_innovation=float('nan'))

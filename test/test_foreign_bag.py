@@ -13,6 +13,7 @@ observer's defaults at most 0.01, on every line; noisy, the filter's median over
 """
 
 import numpy as np
+import pytest
 
 import foreign_bag as fb
 from active_sfm_lines.bags.replay import replay
@@ -85,3 +86,49 @@ def test_noisy_foreign_bags_meet_the_acceptance(tmp_path):
     print({k: v.tolist() for k, v in M.items()})
     assert np.all(M['filter'] <= 1.5 * M['batch']), M
     assert np.all(M['observer'] <= M['const2000']), M
+
+
+def _reset_stamps(out, line_id):
+    """Relative stamps (s) at which the replay's CSV of ``line_id`` flags a reset."""
+    import csv
+    with open(out / f'line_{line_id}.csv') as f:
+        return [float(r['t']) for r in csv.DictReader(f) if r['reset'] == '1']
+
+
+@pytest.fixture(scope='module')
+def clean_seed0(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('clean')
+    truth = fb.write_foreign_bag(str(tmp / 'bag'), seed=0)
+    return {m: final_errors(tmp / 'bag', truth, tmp, m) for m in ('observer', 'filter')}
+
+
+def test_a_track_on_another_edge_does_not_leave_the_observer_stuck(tmp_path, clean_seed0):
+    """Id 9's track follows another edge for 0.4 s (seed 0, from 6 s), then comes back.
+
+    Without the innovation rule (``restart_innovation`` 0) the observer never recovers the
+    line: its depth sits at the 0.05 m clamp with |h - h_hat| about 0.6 rad to the end. With
+    the default the line is restarted and re-converges; the other lines do not notice.
+    """
+    bag = tmp_path / 'bag'
+    truth = fb.write_foreign_bag(str(bag), seed=0, jump=(6.0, 6.4, 1))
+    stuck = final_errors(bag, truth, tmp_path / 'off', 'observer', ['restart_innovation:=0.0'])
+    assert stuck[1] > 1.0, stuck
+    e = final_errors(bag, truth, tmp_path / 'on', 'observer')
+    print('observer', e, 'clean', clean_seed0['observer'])
+    assert e[1] < 0.3, e
+    assert np.allclose(e[[0, 2]], clean_seed0['observer'][[0, 2]], rtol=0.02), e
+    resets = _reset_stamps(tmp_path / 'on' / 'out-observer-0', 9)
+    assert resets and all(5.9 < t < 6.7 for t in resets), resets
+    f = final_errors(bag, truth, tmp_path / 'on', 'filter')
+    print('filter', f, 'clean', clean_seed0['filter'])
+    assert f[1] < 0.1 and np.all(f[[0, 2]] < 2 * clean_seed0['filter'][[0, 2]]), f
+
+
+def test_a_normal_jumping_to_another_plane_restarts_that_line_only(tmp_path, clean_seed0):
+    """Id 4's track on another edge for 0.4 s: the observer restarts it when it comes back."""
+    bag = tmp_path / 'bag'
+    truth = fb.write_foreign_bag(str(bag), seed=0, jump=(6.0, 6.4, 0))
+    e = final_errors(bag, truth, tmp_path, 'observer')
+    print('observer', e, 'clean', clean_seed0['observer'])
+    assert e[0] < 0.05, e
+    assert np.allclose(e[1:], clean_seed0['observer'][1:], rtol=0.02), e

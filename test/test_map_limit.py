@@ -8,8 +8,6 @@ MAP is exact on exact data, that the filter follows it on that run, and that the
 still above 0.01 at the stamp the observer converged: the observer is lucky there.
 """
 
-import importlib.util
-import os
 
 import numpy as np
 import pytest
@@ -17,16 +15,10 @@ import pytest
 from active_sfm_lines.core.geometry import line_error
 from active_sfm_lines.core.metrics import convergence_time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
 
 @pytest.fixture(scope='module')
-def bench():
-    spec = importlib.util.spec_from_file_location(
-        'map_limit_under_test', os.path.join(ROOT, 'bench', 'map_limit.py'))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def bench(load_bench):
+    return load_bench('map_limit.py')
 
 
 # Three lines: the controller turns the base, and the linear interpolation of the odometry

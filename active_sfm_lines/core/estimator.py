@@ -36,6 +36,24 @@ the estimate is kept and the next interval starts at t1.
 Tracks: a new id starts with h_hat = h and chi_hat = c / initial_depth, c the unit vector
 orthogonal to h nearest to the camera's x axis (y if h is along x); an id unseen for more
 than ``id_timeout`` (stamp time) is dropped.
+
+Restarts (issue 11, item 3: "restart a line whose innovation says it is wrong"); a
+restarted line starts again from its normal like a new id (gain back to alpha, flagged
+``reset``), for one of two reasons:
+
+* its innovation |h - h_hat| after the update exceeds ``restart_innovation`` (rad, default
+  0.05; 0 = never) on :data:`RESTART_AFTER` messages in a row. Without it, a track that
+  followed another edge for 0.1 to 3 s left the observer where it does not recover from:
+  on a foreign bag (test/test_foreign_bag.py) the line's depth sat at the 0.05 m clamp for
+  4 s, |h - h_hat| up to 0.1 rad, final error 2.5 (with the rule 0.16; clean run 0.099).
+  Fault-free runs stay far below the threshold: at most 0.004 rad over the closed loops
+  (one and three lines, seeds 0 to 5) and the noisy passive bags (0.0005 rad normal noise);
+* its new normal has less than :data:`JUMP_HK` at the state's eliminated index (a jump of
+  tens of degrees in one interval): eq. (chiz) divides by h_k, so such an interval cannot be
+  integrated, and it used to fail every later interval of all the lines measured with it
+  (one line's two-frame glitch froze three lines for good; on the foreign bag a line sat at
+  the depth clamp with |h - h_hat| about 0.6 rad for 6 s, flagged converged;
+  :meth:`Estimator._jumps`).
 """
 
 import bisect
@@ -48,6 +66,12 @@ from .dead_reckoning import ODOM_HOLD
 from .extrinsic import Extrinsic
 from .geometry import check_finite, check_odometry, check_stamp
 from .observer import LineObserver
+
+#: Messages in a row with an innovation above ``restart_innovation`` that restart a line.
+RESTART_AFTER = 3
+#: A new normal whose component at the line's eliminated index is below this is a jump:
+#: the line is rebased on it instead of integrated (:meth:`Estimator._rebase_jumps`).
+JUMP_HK = 0.25
 
 
 def initial_chi(h, initial_depth):
@@ -221,7 +245,8 @@ class Estimator:
                  initial_depth=1.0, id_timeout=1.0, max_gap=0.5, odom_hold=ODOM_HOLD,
                  buffer_duration=5.0, convergence_rate=0.05, odom_smoothing=0.0,
                  alpha_final=5.0, alpha_info=0.3, gain_schedule='information',
-                 alpha_kappa=10.0, gain_bucket=1.5, odom_knots=False):
+                 alpha_kappa=10.0, gain_bucket=1.5, odom_knots=False,
+                 restart_innovation=0.05):
         """Create an empty estimator; see the module docstring for the parameters.
 
         The defaults are the estimator node's tuned ones: :mod:`active_sfm_lines.params`
@@ -237,13 +262,17 @@ class Estimator:
         self.alpha_final = self.alpha_info = self.alpha_kappa = self.gain_schedule = None
         self.twists = TwistBuffer(self.extrinsic, buffer_duration, odom_smoothing)
         self.monitor = ConvergenceMonitor(convergence_rate)
+        self.restart_innovation = None
         self.set_params(initial_depth=initial_depth, id_timeout=id_timeout, max_gap=max_gap,
                         odom_hold=odom_hold, alpha_final=alpha_final, alpha_info=alpha_info,
-                        gain_schedule=gain_schedule, alpha_kappa=alpha_kappa)
+                        gain_schedule=gain_schedule, alpha_kappa=alpha_kappa,
+                        restart_innovation=restart_innovation)
         self.ids = np.zeros(0, np.int64)       # id of each observer row
         self.h_last = np.zeros((0, 3))         # last measured h per row
         self.t_last = np.zeros(0)              # stamp of h_last per row
         self.info = np.zeros(0)                # excitation received per row, int sigma_1^2 dt
+        self.wrong = np.zeros(0, np.int64)     # messages in a row above restart_innovation
+        self.restarts = 0                      # lines restarted by their innovation
         self.t_normals = None                  # stamp of the newest normals message
         self.resets = 0                        # intervals reset (gaps, missing odometry)
         # per id: an interval integrated with a held twist, to redo when odometry covers it:
@@ -253,7 +282,7 @@ class Estimator:
 
     def set_params(self, alpha=None, initial_depth=None, id_timeout=None, max_gap=None,
                    odom_hold=None, alpha_final=None, alpha_info=None, gain_schedule=None,
-                   alpha_kappa=None):
+                   alpha_kappa=None, restart_innovation=None):
         """Change parameters at run time; ValueError (and no change) if one is out of range.
 
         Gain schedule of a line, from I = int sigma_1^2 dt, the excitation it has received
@@ -274,7 +303,13 @@ class Estimator:
         * 'exponential': alpha(I) = alpha_final + (alpha - alpha_final) exp(-I / alpha_info).
 
         ``alpha_final`` = 0: constant alpha (either schedule).
+
+        ``restart_innovation`` (rad, 0 = never): see the module docstring (Restarts).
         """
+        if restart_innovation is not None and not (np.isfinite(restart_innovation)
+                                                   and restart_innovation >= 0):
+            raise ValueError(f'restart_innovation must be finite and >= 0, got '
+                             f'{restart_innovation}')
         if alpha_final is not None and not (np.isfinite(alpha_final) and alpha_final >= 0):
             raise ValueError(f'alpha_final must be finite and >= 0, got {alpha_final}')
         if alpha_info is not None and not (np.isfinite(alpha_info) and alpha_info > 0):
@@ -296,7 +331,8 @@ class Estimator:
             self.obs.set_gains(alpha)
             self.alpha0 = self.obs.alpha
         for name, v in dict(checks, odom_hold=odom_hold, alpha_final=alpha_final,
-                            alpha_info=alpha_info, alpha_kappa=alpha_kappa).items():
+                            alpha_info=alpha_info, alpha_kappa=alpha_kappa,
+                            restart_innovation=restart_innovation).items():
             if v is not None:
                 setattr(self, name, float(v))
 
@@ -452,6 +488,13 @@ class Estimator:
             self._pend.pop(int(i), None)
         for t0 in {self.t_last[r] for r in rows[known].tolist()}:
             sel = np.flatnonzero(known & (self.t_last[r0] == t0))
+            jumped = self._jumps(rows[sel], h[sel])
+            if np.any(jumped):          # started again from the new normal, not integrated
+                self._restart_rows(ids[sel[jumped]], rows[sel[jumped]], h[sel[jumped]])
+                reset[sel[jumped]] = True
+                sel = sel[~jumped]
+                if not len(sel):
+                    continue
             # one update for the group, each line at the largest gain of its bucket
             bs = bucket[rows[sel]]
             g = np.array([gains[rows[sel]][bs == b].max() for b in bs.tolist()])
@@ -478,6 +521,7 @@ class Estimator:
             self.h_last = np.vstack([self.h_last, h[new]])
             self.t_last = np.concatenate([self.t_last, np.full(int(new.sum()), t)])
             self.info = np.concatenate([self.info, np.zeros(int(new.sum()))])
+            self.wrong = np.concatenate([self.wrong, np.zeros(int(new.sum()), np.int64)])
             rows[new] = np.arange(len(self.ids) - int(new.sum()), len(self.ids))
         try:
             nu, _ = self.twists.at_floats(t, self.odom_hold)
@@ -487,9 +531,19 @@ class Estimator:
         sig = est.sigma2
         integrated = known & ~reset
         self.info[rows[integrated]] += sig[integrated, 0] * dt_known[integrated[known]]
+        innovation = np.linalg.norm(h - est.h, axis=-1)
+        if self.restart_innovation > 0:
+            wrong = known & (innovation > self.restart_innovation)
+            self.wrong[rows] = np.where(wrong, self.wrong[rows] + 1, 0)
+            again = self.wrong[rows] >= RESTART_AFTER
+            if np.any(again):
+                est, innovation = self._restart(ids, rows, h, again, nu)
+                sig = est.sigma2
+                reset |= again
+                gains_used[again] = self.alpha0
         conv = self.monitor.update(t, ids, est.chi)
         return {'ids': ids.astype(np.uint32), 'd': est.d, 'l': est.l, 'h': est.h,
-                'chi': est.chi, 'innovation': np.linalg.norm(h - est.h, axis=-1),
+                'chi': est.chi, 'innovation': innovation,
                 'sigma2': sig, 'new': new, 'reset': reset, 'converged': conv,
                 'failed': est.failed, 'gain': gains_used}
 
@@ -505,7 +559,39 @@ class Estimator:
         self.t_normals = None
         self._pend.clear()
 
+    def _jumps(self, rows, h1):
+        """Mask of the lines whose new normal cannot be integrated from their state.
+
+        The state eliminates chi_k at the largest |h_k| of the previous normal (eq. chiz
+        divides by h_k). A new normal with |h_k| below :data:`JUMP_HK` -- tens of degrees
+        in one interval: the track is on another edge -- cannot be integrated to; it used
+        to make every later interval of the line's group fail, so that one line's two-frame
+        glitch froze all the lines measured with it for good. Such a line is restarted.
+        """
+        h1 = np.where(np.sum(self.h_last[rows] * h1, -1, keepdims=True) < 0, -h1, h1)
+        return np.abs(h1[np.arange(len(rows)), self.obs.k[rows]]) < JUMP_HK
+
+    def _restart_rows(self, ids, rows, h):
+        """Start the lines at ``rows`` (ids ``ids``) again from their normals h, as new ids."""
+        self.obs.restart(rows, h, initial_chi(h, self.initial_depth))
+        self.info[rows] = 0.0
+        self.wrong[rows] = 0
+        self.restarts += len(rows)
+        for i in ids.tolist():
+            self._pend.pop(int(i), None)      # a redo would bring the old state back
+            self.monitor.tracks.pop(int(i), None)
+
+    def _restart(self, ids, rows, h, again, nu):
+        """Restart the lines ``again`` (mask over the message); the message's new outputs.
+
+        Returns the estimates and innovations of the message's lines after the restart.
+        """
+        self._restart_rows(ids[again], rows[again], h[again])
+        est = self.obs.estimates(rows, nu)
+        return est, np.linalg.norm(h - est.h, axis=-1)
+
     def _keep(self, keep):
         self.obs.drop(np.flatnonzero(~keep))
         self.ids, self.h_last, self.t_last = self.ids[keep], self.h_last[keep], self.t_last[keep]
         self.info = self.info[keep]
+        self.wrong = self.wrong[keep]

@@ -157,8 +157,15 @@ def _unperm(v, k):
 
 
 def chi_norm(h, k, xa, xb):
-    """|chi| with chi_k = -(h_a chi_a + h_b chi_b) / h_k (eq. chiz), original coordinates."""
+    """|chi| with chi_k = -(h_a chi_a + h_b chi_b) / h_k (eq. chiz), original coordinates.
+
+    Infinite where h_k = 0 (a measured normal that jumped into the plane of the eliminated
+    axis: no interval can be integrated there, and :func:`n_substeps` says so with a
+    ValueError, as on the numpy path), rather than ZeroDivisionError.
+    """
     a, b = _OTHERS[k]
+    if h[k] == 0.0:
+        return math.inf
     ck = (h[a] * xa + h[b] * xb) / h[k]
     return math.sqrt(xa * xa + xb * xb + ck * ck)
 

@@ -141,8 +141,10 @@ def _chi_norm(chi_ab, h, k):
     """|chi| with chi_k = -(h_a chi_a + h_b chi_b) / h_k (eq. chiz), shape (N, 1)."""
     rows = np.arange(len(k))
     h_ab = h[rows[:, None], dyn.OTHERS[k]]
-    chi_k = np.sum(h_ab * chi_ab, -1) / h[rows, k]
-    return np.sqrt(np.sum(chi_ab ** 2, -1) + chi_k ** 2)[:, None]
+    h_k = h[rows, k]
+    zero = h_k == 0.0               # infinite there, as kernels.chi_norm (no 0/0 NaN)
+    chi_k = np.sum(h_ab * chi_ab, -1) / np.where(zero, 1.0, h_k)
+    return np.where(zero, np.inf, np.sqrt(np.sum(chi_ab ** 2, -1) + chi_k ** 2))[:, None]
 
 
 def _clamp(chi_ab, h, k, chi_max):
@@ -282,6 +284,20 @@ class LineObserver:
         self.failed = np.concatenate([self.failed, np.zeros(len(h), dtype=bool)])
         self._memo += [None] * len(h)
         self._resized()
+
+    def restart(self, rows, h, chi):
+        """Start the lines at ``rows`` again from normals h (M, 3) and guesses chi (M, 3).
+
+        As :meth:`reset` does for the whole bank; the other lines are untouched.
+        """
+        rows = np.asarray(rows, np.intp).reshape(-1)
+        h, k, chi_ab = self._initial(h, chi)
+        if len(h) != len(rows):
+            raise ValueError(f'{len(rows)} rows but {len(h)} normals')
+        self.h_hat[rows], self.chi_ab[rows], self.k[rows] = h, chi_ab, k
+        self.failed[rows] = False
+        for r in rows.tolist():
+            self._memo[r] = None
 
     def drop(self, indices):
         """Remove the lines at ``indices`` (row numbers) from the bank; the others keep order."""

@@ -159,6 +159,12 @@ ESTIMATOR_CORE = (
     Param('alpha_info', _arg(Estimator, 'alpha_info'),
           'exponential schedule: excitation int sigma_1^2 dt over which the gain decays '
           'by 1/e', 1e-6, 1e6),
+    Param('restart_innovation', _arg(Estimator, 'restart_innovation'),
+          'observer: start a line again from its normal (like a new id) when its innovation '
+          '|h - h_hat| exceeds this (rad) on 3 messages in a row: a track that jumped to '
+          'another edge otherwise leaves the observer stuck (0 = never; a normal that jumps '
+          'to a plane the state cannot be integrated to restarts its line in any case)',
+          0.0, 3.15),
     Param('initial_depth', _arg(Estimator, 'initial_depth'),
           'depth (m) of the initial guess chi_hat of a new line', 0.05, 100.0),
     Param('id_timeout', _arg(Estimator, 'id_timeout'),

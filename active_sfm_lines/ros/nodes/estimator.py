@@ -153,6 +153,7 @@ class EstimatorNode(Node):
                                          'alpha': self.core.alpha,
                                          'alpha_final': self.core.alpha_final,
                                          'interval_resets': self.core.resets,
+                                         'observer_restarts': self.core.observer.restarts,
                                          'filter_twist_scale': self.core.filter.twist_scale,
                                          'dropped_messages': self.dropped})
 
