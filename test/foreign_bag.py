@@ -29,6 +29,8 @@ SEGMENTS = np.array([                       # world (= odom at t 0) end points, 
     [[2.1, -0.5, 0.1], [2.5, 0.2, 0.75]],
 ])
 IDS = (4, 9, 17)
+#: the faults :func:`write_foreign_bag` can add
+FAULTS = ('signs', 'drops', 'missing', 'clutter')
 #: an edge the tracker may jump to (``jump``): a fourth segment, never tracked on its own
 OTHER_EDGE = np.array([[2.9, -0.3, 0.2], [2.9, 0.5, 0.35]])
 
@@ -139,24 +141,51 @@ def _odometry(store, t, twist):
                                       pose=pose, twist=tw)
 
 
+#: length (m) of a phantom segment
+PHANTOM_LENGTH = 0.4
+
+
+def _phantom(rng, t):
+    """Return a spurious segment 1 to 4 m ahead of the camera at t, in odom (clutter)."""
+    R, tc = camera_in_odom(t)
+    z = rng.uniform(1.0, 4.0)
+    centre = z * np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 1.0])
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)
+    ends = centre + np.outer([-0.5, 0.5], PHANTOM_LENGTH * u)  # camera frame
+    return ends @ R.T + tc                                   # static in odom while it lives
+
+
 def write_foreign_bag(path, seed=0, duration=12.0, pixel_noise=0.3, odom_rel=0.01,
-                      odom_abs=0.002, truth=True, jump=None):
+                      odom_abs=0.002, truth=True, jump=None, faults=()):
     """Write the bag (mcap) at ``path``; return the stamps and true lines of its normals.
 
     ``jump``: (t0, t1, index): from t0 to t1 s the track of line ``IDS[index]`` follows
     :data:`OTHER_EDGE` instead (a tracker that jumped to another edge and came back); the
     ground truth keeps the true line.
+
+    ``faults``: names of what a tracker and a robot's bus do (:data:`FAULTS`):
+    'signs' each normal's sign random (h and -h are the same plane); 'drops' 5 % of the
+    normals messages and 5 % of the odometry messages lost; 'missing' one real line left out
+    of 10 % of the messages; 'clutter' a phantom segment with a new id (1000, 1001, ...)
+    appears with probability 0.05 per message and lives 3 to 15 messages.
     """
+    unknown = set(faults) - set(FAULTS)
+    if unknown:
+        raise ValueError(f'unknown faults {sorted(unknown)}; known: {FAULTS}')
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
     store = get_typestore(Stores.ROS2_JAZZY)
     rng = np.random.default_rng(seed)
+    frng = np.random.default_rng([seed, 7])   # the faults' own stream: the same noise as clean
     t_odom = np.arange(0.0, duration, 0.02) + rng.uniform(-0.002, 0.002, int(duration / 0.02))
     t_odom[0] = 0.0
     t_norm = np.arange(0.007, duration - 0.05, 0.04)
     events = sorted([(t, 0) for t in t_odom] + [(t, 1) for t in t_norm])
     start = 1.7e9                                            # wall-like stamps
     kept_t, kept = [], []
+    phantoms = []                                            # [id, ends (2, 3), messages left]
+    next_phantom = 1000
     with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
         conn = {name: w.add_connection(name, typ, typestore=store) for name, typ in (
             ('odom', 'nav_msgs/msg/Odometry'), ('lines/normals', 'sensor_msgs/msg/PointCloud2'),
@@ -168,7 +197,8 @@ def write_foreign_bag(path, seed=0, duration=12.0, pixel_noise=0.3, odom_rel=0.0
             if kind == 0:
                 u = np.array(base_twist(t))
                 u = u * (1 + odom_rel * rng.normal(size=3)) + odom_abs * rng.normal(size=3)
-                put('odom', t, _odometry(store, start + t, u), 'nav_msgs/msg/Odometry')
+                if not ('drops' in faults and frng.random() < 0.05):
+                    put('odom', t, _odometry(store, start + t, u), 'nav_msgs/msg/Odometry')
                 continue
             segments = SEGMENTS
             if jump is not None and jump[0] <= t < jump[1]:
@@ -177,9 +207,27 @@ def write_foreign_bag(path, seed=0, duration=12.0, pixel_noise=0.3, odom_rel=0.0
             h, visible = normals_at(t, rng, pixel_noise, segments)
             if not visible:
                 raise AssertionError(f'a segment leaves the image at {t:.2f} s')
-            put('lines/normals', t, _cloud(store, start + t, 'camera_optical_frame',
-                                           ('x', 'y', 'z'), list(zip(IDS, h.tolist()))),
-                'sensor_msgs/msg/PointCloud2')
+            rows = list(zip(IDS, h.tolist()))
+            if 'signs' in faults:
+                rows = [(i, (v if frng.random() < 0.5 else [-x for x in v])) for i, v in rows]
+            if 'missing' in faults and frng.random() < 0.1:
+                del rows[int(frng.integers(len(rows)))]
+            if 'clutter' in faults:
+                if frng.random() < 0.05:
+                    phantoms.append([next_phantom, _phantom(frng, t),
+                                     int(frng.integers(3, 16))])
+                    next_phantom += 1
+                for ph in phantoms:
+                    hp, _ = normals_at(t, frng, pixel_noise, ph[1][None])
+                    rows.append((ph[0], hp[0].tolist()))
+                    ph[2] -= 1
+                phantoms = [ph for ph in phantoms if ph[2] > 0]
+            if 'drops' in faults and frng.random() < 0.05:
+                rows = []                                    # the message is lost
+            if rows:
+                put('lines/normals', t, _cloud(store, start + t, 'camera_optical_frame',
+                                               ('x', 'y', 'z'), rows),
+                    'sensor_msgs/msg/PointCloud2')
             d, l, ht = truth_at(t)
             kept_t.append(start + t)
             kept.append((d, l, ht))

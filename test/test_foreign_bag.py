@@ -30,15 +30,17 @@ def final_errors(bag, truth, tmp, method, extra=()):
     replay(str(bag), str(out), overrides=EXTRINSIC + list(extra), method=method,
            figures=False)
     est = fb.read_estimates(str(out / 'estimates'))
-    t = max(est)
-    j = int(np.argmin(np.abs(ts - t)))
-    assert abs(ts[j] - t) < 1e-6                    # estimates carry the normals' stamps
-    d, l, h = lines[j]
-    rows = est[t]
-    assert sorted(rows) == sorted(fb.IDS)
-    return fb.line_error(d, l, h, np.array([rows[i][0] for i in fb.IDS]),
-                         np.array([rows[i][1] for i in fb.IDS]),
-                         np.array([rows[i][2] for i in fb.IDS]))
+    errors = []
+    for n, i in enumerate(fb.IDS):                  # each line's last estimate
+        t = max(s for s, rows in est.items() if i in rows)
+        j = int(np.argmin(np.abs(ts - t)))
+        assert abs(ts[j] - t) < 1e-6                # estimates carry the normals' stamps
+        assert t > ts[-1] - 0.5                     # and the line is still estimated
+        d, l, h = lines[j]
+        dn, ln, hn = est[t][i]
+        errors.append(fb.line_error(d[n:n + 1], l[n:n + 1], h[n:n + 1], dn[None],
+                                    np.array([ln]), hn[None])[0])
+    return np.array(errors)
 
 
 def test_the_generator_is_consistent():
@@ -73,16 +75,23 @@ def test_noise_free_foreign_bag_meets_the_acceptance(tmp_path):
     assert np.all(e['observer'] <= 0.01), e
 
 
-def test_noisy_foreign_bags_meet_the_acceptance(tmp_path):
+@pytest.fixture(scope='module')
+def noisy(tmp_path_factory):
+    """Return the final errors on the noisy foreign bags of seeds 0 to 9: {variant: (10, 3)}."""
+    tmp = tmp_path_factory.mktemp('noisy')
     E = {'observer': [], 'filter': [], 'batch': [], 'const2000': []}
     for seed in range(10):
-        bag = tmp_path / f'bag{seed}'
+        bag = tmp / f'bag{seed}'
         truth = fb.write_foreign_bag(str(bag), seed=seed)
         for m in ('observer', 'filter', 'batch'):
-            E[m].append(final_errors(bag, truth, tmp_path / f's{seed}', m))
-        E['const2000'].append(final_errors(bag, truth, tmp_path / f's{seed}', 'observer',
+            E[m].append(final_errors(bag, truth, tmp / f's{seed}', m))
+        E['const2000'].append(final_errors(bag, truth, tmp / f's{seed}', 'observer',
                                            CONST_2000))
-    M = {k: np.median(np.array(v), 0) for k, v in E.items()}
+    return {k: np.array(v) for k, v in E.items()}
+
+
+def test_noisy_foreign_bags_meet_the_acceptance(noisy):
+    M = {k: np.median(v, 0) for k, v in noisy.items()}
     print({k: v.tolist() for k, v in M.items()})
     assert np.all(M['filter'] <= 1.5 * M['batch']), M
     assert np.all(M['observer'] <= M['const2000']), M
@@ -96,10 +105,8 @@ def _reset_stamps(out, line_id):
 
 
 @pytest.fixture(scope='module')
-def clean_seed0(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('clean')
-    truth = fb.write_foreign_bag(str(tmp / 'bag'), seed=0)
-    return {m: final_errors(tmp / 'bag', truth, tmp, m) for m in ('observer', 'filter')}
+def clean_seed0(noisy):
+    return {m: noisy[m][0] for m in ('observer', 'filter')}
 
 
 def test_a_track_on_another_edge_does_not_leave_the_observer_stuck(tmp_path, clean_seed0):
@@ -132,3 +139,66 @@ def test_a_normal_jumping_to_another_plane_restarts_that_line_only(tmp_path, cle
     print('observer', e, 'clean', clean_seed0['observer'])
     assert e[0] < 0.05, e
     assert np.allclose(e[1:], clean_seed0['observer'][1:], rtol=0.02), e
+
+
+@pytest.fixture(scope='module')
+def faulted(tmp_path_factory, noisy):
+    """Return the final errors of seeds 0 to 4, clean and with faults (the same noise)."""
+    tmp = tmp_path_factory.mktemp('faults')
+    cases = {'signs': ('signs',), 'clutter': ('clutter',), 'all': fb.FAULTS}
+    out = {c: {'observer': [], 'filter': []} for c in cases}
+    for seed in range(5):
+        for c, faults in cases.items():
+            d = tmp / f'{c}-{seed}'
+            truth = fb.write_foreign_bag(str(d / 'bag'), seed=seed, faults=faults)
+            for m in ('observer', 'filter'):
+                out[c][m].append(final_errors(d / 'bag', truth, d, m))
+    out = {c: {m: np.array(v) for m, v in x.items()} for c, x in out.items()}
+    out['clean'] = {m: noisy[m][:5] for m in ('observer', 'filter')}
+    return out
+
+
+# the observer keeps the sign of a line's first normal, so a line born with the other sign
+# runs the same equations on -h, -chi: the same line, other rounding (up to 4.5 % apart)
+@pytest.mark.parametrize('method, tol', [('observer', 0.1), ('filter', 0.02)])
+def test_random_signs_of_h_change_nothing(faulted, method, tol):
+    """Flip h at random: h and -h are the same plane (swapped segment end points).
+
+    Before the observer took each normal with its line's previous sign, random signs lost
+    every line (final errors 0.30 to 2.5 on seed 0).
+    """
+    ratio = faulted['signs'][method] / faulted['clean'][method]
+    assert np.all(np.abs(ratio - 1) < tol), ratio
+
+
+def test_clutter_leaves_the_observers_lines_alone(faulted):
+    """Phantom tracks with new ids: the observer's lines are independent of each other."""
+    ratio = faulted['clutter']['observer'] / faulted['clean']['observer']
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+
+
+def test_clutter_moves_the_filters_lines_through_their_correlations(faulted):
+    """The filter's lines share the pose error, so phantom normals move the real lines.
+
+    The phantoms are short (0.4 m): their normals are about 10 times noisier than noise_h
+    (5e-4 rad), and the filter weighs them as if they were not. Per seed the real lines move
+    by up to 1.9x (with noise_h 5e-3 on clean and cluttered bags alike: at most 3 %); in median
+    over the seeds by less. Bound: medians within 1.5x of the clean ones.
+    """
+    ratio = faulted['clutter']['filter'] / faulted['clean']['filter']
+    med = np.median(faulted['clutter']['filter'], 0) / np.median(faulted['clean']['filter'], 0)
+    print('filter with clutter: ratio per seed', ratio.round(3).tolist(), 'of medians', med)
+    assert np.all(med < 1.5), med
+
+
+@pytest.mark.parametrize('method', ['observer', 'filter'])
+def test_every_fault_at_once_costs_little(faulted, method):
+    """Signs, clutter, 5 % of both streams lost and a line missing from 10 % of the messages.
+
+    What is lost is information, so the bound is on the medians over the seeds: at most 2.5
+    times the clean ones.
+    """
+    med = np.median(faulted['all'][method], 0)
+    clean = np.median(faulted['clean'][method], 0)
+    print(method, 'median with faults', med, 'clean', clean)
+    assert np.all(med <= 2.5 * clean), (med, clean)

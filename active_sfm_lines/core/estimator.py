@@ -470,6 +470,13 @@ class Estimator:
         row_of = {int(i): r for r, i in enumerate(self.ids.tolist())}
         rows = np.array([row_of.get(int(i), -1) for i in ids], np.int64)
         known = rows >= 0
+        # h and -h are the same plane: take each normal with the sign of the line's previous
+        # one, for the state, the innovation and the restart rules (a tracker whose segment
+        # end points swap flips it; every later interval then started from the other sign)
+        if np.any(known):
+            flip = known & (np.sum(h * self.h_last[np.maximum(rows, 0)], -1) < 0)
+            if np.any(flip):
+                h = np.where(flip[:, None], -h, h)
         reset = np.zeros(len(ids), bool)
         gains_used = np.full(len(ids), self.alpha0)     # a new line starts at alpha
         # integrate the known lines, grouped by the stamp of their previous measurement and
