@@ -70,7 +70,7 @@ from .observer import LineObserver
 #: Messages in a row with an innovation above ``restart_innovation`` that restart a line.
 RESTART_AFTER = 3
 #: A new normal whose component at the line's eliminated index is below this is a jump:
-#: the line is rebased on it instead of integrated (:meth:`Estimator._rebase_jumps`).
+#: the line is restarted from it instead of integrated (:meth:`Estimator._jumps`).
 JUMP_HK = 0.25
 
 
@@ -272,7 +272,7 @@ class Estimator:
         self.t_last = np.zeros(0)              # stamp of h_last per row
         self.info = np.zeros(0)                # excitation received per row, int sigma_1^2 dt
         self.wrong = np.zeros(0, np.int64)     # messages in a row above restart_innovation
-        self.restarts = 0                      # lines restarted by their innovation
+        self.restarts = 0                      # lines restarted (innovation or jump)
         self.t_normals = None                  # stamp of the newest normals message
         self.resets = 0                        # intervals reset (gaps, missing odometry)
         # per id: an interval integrated with a held twist, to redo when odometry covers it:
