@@ -105,9 +105,9 @@ def line_error(d, l, h, d2, l2, h2):
 def _header(store, t, frame):
     Header = store.types['std_msgs/msg/Header']
     Time = store.types['builtin_interfaces/msg/Time']
-    sec = int(np.floor(t))
-    return Header(stamp=Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1000000000),
-                  frame_id=frame)
+    whole = int(np.floor(t))
+    carry, nanosec = divmod(int(round((t - whole) * 1e9)), 1000000000)  # 1e9 ns: next second
+    return Header(stamp=Time(sec=whole + carry, nanosec=nanosec), frame_id=frame)
 
 
 def _cloud(store, t, frame, names, rows):

@@ -12,6 +12,8 @@ observer's defaults at most 0.01, on every line; noisy, the filter's median over
 1.5x of the batch's, and the observer's default no worse than a constant alpha 2000.
 """
 
+import csv
+
 import numpy as np
 import pytest
 
@@ -99,7 +101,6 @@ def test_noisy_foreign_bags_meet_the_acceptance(noisy):
 
 def _reset_stamps(out, line_id):
     """Relative stamps (s) at which the replay's CSV of ``line_id`` flags a reset."""
-    import csv
     with open(out / f'line_{line_id}.csv') as f:
         return [float(r['t']) for r in csv.DictReader(f) if r['reset'] == '1']
 

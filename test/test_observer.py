@@ -188,3 +188,22 @@ def test_observer_field_is_eq_obs_z(seed):
                        + np.einsum('nij,nj->ni', H, h_til), atol=1e-10)
     assert np.allclose(dchi, dyn.f_u(nu, omega, h, chi_ab, obs.k)
                        + 1500.0 * np.einsum('nij,nj->ni', Om, h_til), atol=1e-9)
+
+
+@pytest.mark.parametrize('kernels', [True, False])
+def test_a_normal_with_no_component_at_the_eliminated_index_raises_value_error(kernels):
+    """eq. (chiz) divides by h_k: such an interval cannot be integrated (ValueError, both paths).
+
+    The scalar kernels raised ZeroDivisionError where h_k was exactly 0.
+    """
+    obs = LineObserver(alpha=2000.0)
+    obs.use_kernels = kernels
+    h0 = np.array([[0.0, 0.6, 0.8]])                      # k = z
+    obs.reset(h0, np.array([[1.0, 0.0, 0.0]]))
+    before = obs.snapshot([0])
+    h1 = np.array([[0.6, 0.8, 0.0]])                      # h_z = 0
+    tw = (np.array([0.1, 0.0, 0.0]), np.zeros(3))
+    with pytest.raises(ValueError):
+        obs.update(h0, h1, tw, tw, 0.033)
+    after = obs.snapshot([0])
+    assert all(np.array_equal(a, b) for a, b in zip(before[:4], after[:4]))

@@ -52,8 +52,7 @@ restarted line starts again from its normal like a new id (gain back to alpha, f
   tens of degrees in one interval): eq. (chiz) divides by h_k, so such an interval cannot be
   integrated, and it used to fail every later interval of all the lines measured with it
   (one line's two-frame glitch froze three lines for good; on the foreign bag a line sat at
-  the depth clamp with |h - h_hat| about 0.6 rad for 6 s, flagged converged;
-  :meth:`Estimator._jumps`).
+  the depth clamp with |h - h_hat| about 0.6 rad for 6 s, flagged converged).
 """
 
 import bisect
@@ -70,7 +69,7 @@ from .observer import LineObserver
 #: Messages in a row with an innovation above ``restart_innovation`` that restart a line.
 RESTART_AFTER = 3
 #: A new normal whose component at the line's eliminated index is below this is a jump:
-#: the line is restarted from it instead of integrated (:meth:`Estimator._jumps`).
+#: the line is restarted from it instead of integrated (module docstring, Restarts).
 JUMP_HK = 0.25
 
 
@@ -416,8 +415,7 @@ class Estimator:
             tw1 = self.twists.at_floats(t1, self.odom_hold)
         except ValueError:
             return False
-        h0 = self.h_last[rows]
-        h1 = np.where(np.sum(h0 * h1, -1, keepdims=True) < 0, -h1, h1)   # same plane, same sign
+        h0 = self.h_last[rows]          # h1 has its sign (add_normals aligns every normal)
         # knots: the interval's ends and, with odom_knots, every odometry sample inside it
         knots = [(t0, h0, tw0)]
         if self.odom_knots:
@@ -470,15 +468,24 @@ class Estimator:
         row_of = {int(i): r for r, i in enumerate(self.ids.tolist())}
         rows = np.array([row_of.get(int(i), -1) for i in ids], np.int64)
         known = rows >= 0
-        # h and -h are the same plane: take each normal with the sign of the line's previous
-        # one, for the state, the innovation and the restart rules (a tracker whose segment
-        # end points swap flips it; every later interval then started from the other sign)
-        if np.any(known):
-            flip = known & (np.sum(h * self.h_last[np.maximum(rows, 0)], -1) < 0)
-            if np.any(flip):
-                h = np.where(flip[:, None], -h, h)
         reset = np.zeros(len(ids), bool)
         gains_used = np.full(len(ids), self.alpha0)     # a new line starts at alpha
+        jumped = np.zeros(len(ids), bool)
+        if np.any(known):
+            r = rows[known]
+            # h and -h are the same plane: take each normal with the sign of the line's
+            # previous one, for the state, the innovation and the restart rules (a tracker
+            # whose segment end points swap flips it; every later interval then started
+            # from the other sign)
+            hk = h[known]
+            h = h.copy()
+            h[known] = np.where(np.sum(hk * self.h_last[r], -1, keepdims=True) < 0, -hk, hk)
+            # a jump (see Restarts): started again from the new normal, not integrated
+            jumped[known] = np.abs(h[known][np.arange(len(r)), self.obs.k[r]]) < JUMP_HK
+            if np.any(jumped):
+                self._restart_rows(ids[jumped], rows[jumped], h[jumped])
+                reset |= jumped
+        to_integrate = known & ~jumped
         # integrate the known lines, grouped by the stamp of their previous measurement and
         # their start (same gain)
         r0 = np.maximum(rows, 0)
@@ -493,15 +500,8 @@ class Estimator:
         held = self.twists._t and t > self.twists._t[-1]
         for i in ids.tolist():
             self._pend.pop(int(i), None)
-        for t0 in {self.t_last[r] for r in rows[known].tolist()}:
-            sel = np.flatnonzero(known & (self.t_last[r0] == t0))
-            jumped = self._jumps(rows[sel], h[sel])
-            if np.any(jumped):          # started again from the new normal, not integrated
-                self._restart_rows(ids[sel[jumped]], rows[sel[jumped]], h[sel[jumped]])
-                reset[sel[jumped]] = True
-                sel = sel[~jumped]
-                if not len(sel):
-                    continue
+        for t0 in {self.t_last[r] for r in rows[to_integrate].tolist()}:
+            sel = np.flatnonzero(to_integrate & (self.t_last[r0] == t0))
             # one update for the group, each line at the largest gain of its bucket
             bs = bucket[rows[sel]]
             g = np.array([gains[rows[sel]][bs == b].max() for b in bs.tolist()])
@@ -544,10 +544,12 @@ class Estimator:
             self.wrong[rows] = np.where(wrong, self.wrong[rows] + 1, 0)
             again = self.wrong[rows] >= RESTART_AFTER
             if np.any(again):
-                est, innovation = self._restart(ids, rows, h, again, nu)
-                sig = est.sigma2
+                self._restart_rows(ids[again], rows[again], h[again])
                 reset |= again
                 gains_used[again] = self.alpha0
+                est = self.obs.estimates(rows, nu)
+                sig = est.sigma2
+                innovation = np.linalg.norm(h - est.h, axis=-1)
         conv = self.monitor.update(t, ids, est.chi)
         return {'ids': ids.astype(np.uint32), 'd': est.d, 'l': est.l, 'h': est.h,
                 'chi': est.chi, 'innovation': innovation,
@@ -566,18 +568,6 @@ class Estimator:
         self.t_normals = None
         self._pend.clear()
 
-    def _jumps(self, rows, h1):
-        """Mask of the lines whose new normal cannot be integrated from their state.
-
-        The state eliminates chi_k at the largest |h_k| of the previous normal (eq. chiz
-        divides by h_k). A new normal with |h_k| below :data:`JUMP_HK` -- tens of degrees
-        in one interval: the track is on another edge -- cannot be integrated to; it used
-        to make every later interval of the line's group fail, so that one line's two-frame
-        glitch froze all the lines measured with it for good. Such a line is restarted.
-        """
-        h1 = np.where(np.sum(self.h_last[rows] * h1, -1, keepdims=True) < 0, -h1, h1)
-        return np.abs(h1[np.arange(len(rows)), self.obs.k[rows]]) < JUMP_HK
-
     def _restart_rows(self, ids, rows, h):
         """Start the lines at ``rows`` (ids ``ids``) again from their normals h, as new ids."""
         self.obs.restart(rows, h, initial_chi(h, self.initial_depth))
@@ -587,15 +577,6 @@ class Estimator:
         for i in ids.tolist():
             self._pend.pop(int(i), None)      # a redo would bring the old state back
             self.monitor.tracks.pop(int(i), None)
-
-    def _restart(self, ids, rows, h, again, nu):
-        """Restart the lines ``again`` (mask over the message); the message's new outputs.
-
-        Returns the estimates and innovations of the message's lines after the restart.
-        """
-        self._restart_rows(ids[again], rows[again], h[again])
-        est = self.obs.estimates(rows, nu)
-        return est, np.linalg.norm(h - est.h, axis=-1)
 
     def _keep(self, keep):
         self.obs.drop(np.flatnonzero(~keep))

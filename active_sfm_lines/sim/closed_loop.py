@@ -30,6 +30,7 @@ class LoopRecord:
     """One closed loop's streams; ``errors[m]`` is (T, N) for core m at the normals stamps."""
 
     t: np.ndarray = None                       # normals stamps (T,)
+    method: str = 'observer'                   # the estimates published (the controller's)
     errors: dict = field(default_factory=dict)  # method -> (T, N) error of its estimate
     odom: list = field(default_factory=list)    # (t, v_base (3,), w_base (3,)) as measured
     normals: list = field(default_factory=list)  # (t, ids, h) as measured
@@ -38,7 +39,7 @@ class LoopRecord:
 
     def error(self):
         """Error of the published estimate (the estimator's ``method``), (T, N)."""
-        return self.errors['published']
+        return self.errors[self.method]
 
 
 def closed_loop(n_lines, seed, duration, estimator, controller, world=None):
@@ -55,8 +56,8 @@ def closed_loop(n_lines, seed, duration, estimator, controller, world=None):
     ev = sorted([(k / ODOM_RATE, 0) for k in range(n_odom)]
                 + [(k / NORMALS_RATE, 1) for k in range(n_norm)]
                 + [(k / ODOM_RATE + 1e-4, 2) for k in range(n_odom)])
-    rec = LoopRecord(world=w)
-    ts, errs = [], {'published': [], 'observer': [], 'filter': []}
+    rec = LoopRecord(world=w, method=e.method)
+    ts, errs = [], {'observer': [], 'filter': []}
     for t, kind in ev:
         w.advance(t)
         if kind == 0:
@@ -74,7 +75,6 @@ def closed_loop(n_lines, seed, duration, estimator, controller, world=None):
             rec.normals.append((t, ids, h))
             rec.truth.append(truth)
             ts.append(t)
-            errs['published'].append(line_error(d, l, h_true, r['d'], r['l'], r['h']))
             for m in ('observer', 'filter'):
                 q = e.last[m]
                 errs[m].append(line_error(d, l, h_true, q['d'], q['l'], q['h']))
